@@ -1,0 +1,466 @@
+"""Every message that crosses the bus, with the key expression it travels on.
+
+This module is the contract between processes. Each message is a msgspec Struct
+encoded as JSON (its JSON Schema goes into the MCAP channel) and carries a
+:class:`Header` with the sender, a per-publisher sequence number and a stamp in
+nanoseconds of the system's one time base (simulated time in simulation).
+
+Pose data for viewers additionally travels as Foxglove protobuf on
+``tamp/viz/transforms`` (see :mod:`services.bus.viz`) because Rerun and
+Foxglove decode those natively and keep JSON only as raw blobs.
+
+Outputs that replay verification recomputes (plans, motion replies, commands)
+carry the inputs they were computed from, so a log alone is enough to check
+that the same inputs give the same outputs.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import msgspec
+
+SCHEMA_VERSION = 1
+"""Bumped whenever a message changes incompatibly; logs from other versions are refused."""
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # x, y, z, w
+
+
+class Header(msgspec.Struct, frozen=True):
+    """sender: service name; seq: per-publisher counter from 0; stamp_ns: time base ns."""
+
+    sender: str
+    seq: int
+    stamp_ns: int
+    version: int = SCHEMA_VERSION
+
+
+class Message(msgspec.Struct, kw_only=True):
+    """Base of all bus messages. ``header`` is filled in by the publisher."""
+
+    header: Header = Header(sender="", seq=0, stamp_ns=0)
+
+
+# --- geometry -------------------------------------------------------------
+
+
+class Pose(msgspec.Struct):
+    """A 3-D pose in the world frame: position (m), orientation quaternion (x, y, z, w)."""
+
+    position: Vec3
+    orientation: Quat = (0.0, 0.0, 0.0, 1.0)
+
+
+class BaseState(msgspec.Struct):
+    """Planar base pose: x, y (m) and theta (rad)."""
+
+    x: float
+    y: float
+    theta: float
+
+
+class ArmState(msgspec.Struct):
+    """lift_m: lift height; extension_m: telescoping arm; gripper_m: finger aperture."""
+
+    lift_m: float = 0.2
+    extension_m: float = 0.0
+    gripper_m: float = 0.1
+
+
+class Trajectory(msgspec.Struct):
+    """What one plan step does: base waypoints [x, y, theta], then arm waypoints [z, d].
+
+    gripper_m is the aperture commanded at the end of the step (None: unchanged).
+    """
+
+    base: list[tuple[float, float, float]] = msgspec.field(default_factory=list)
+    arm: list[tuple[float, float]] = msgspec.field(default_factory=list)
+    gripper_m: float | None = None
+
+
+# --- scene and task ---------------------------------------------------------
+
+
+class SceneMsg(Message):
+    """The scene an episode runs on (the scene file, validated, mesh paths absolute)."""
+
+    episode_id: str
+    scene: dict[str, Any]
+
+
+class TaskMsg(Message):
+    """The goal and constraints of an episode."""
+
+    episode_id: str
+    goal: list[str]
+    constraints: dict[str, Any] = msgspec.field(default_factory=dict)
+
+
+# --- motion capture and world state ----------------------------------------
+
+
+class RigidBody(msgspec.Struct):
+    """One tracked rigid body of a mocap frame."""
+
+    name: str
+    id: int
+    pose: Pose
+    tracked: bool = True
+    error_m: float = 0.0
+
+
+class MocapFrame(Message):
+    """One motion-capture frame (240 Hz of the time base)."""
+
+    frame: int
+    bodies: list[RigidBody]
+
+
+class ObjectState(msgspec.Struct):
+    """An object as the world state sees it."""
+
+    name: str
+    pose: Pose
+    tracked: bool = True
+
+
+class WorldState(Message):
+    """The state the planner reasons on: poses plus the symbolic facts geometry gives.
+
+    facts are ground PDDL atoms such as "has_liquid(ladle)" and "inside(ladle,pot)".
+    held is the object the robot holds (None when empty), held_loc its grasp location
+    index from 1.
+    """
+
+    revision: int
+    robot: BaseState
+    arm: ArmState
+    objects: list[ObjectState]
+    facts: list[str]
+    held: str | None = None
+    held_loc: int | None = None
+
+
+class WorldEvent(Message):
+    """A change of the world, with its cause.
+
+    kind: "moved" (beyond threshold), "lost" (untracked past timeout), "found",
+    "removed", "fact_added", "fact_removed".
+    """
+
+    kind: str
+    object: str
+    detail: str = ""
+    revision: int = 0
+
+
+# --- planning -------------------------------------------------------------
+
+
+class PlanIteration(msgspec.Struct):
+    """One candidate plan of the feasibility loop and why it was rejected (if it was)."""
+
+    plan: list[str]
+    feasible: bool
+    failed_step: int | None = None
+    reason: str = ""
+    constraint: list[str] | None = None
+
+
+class StepMotion(msgspec.Struct):
+    """The motion computed for one plan step."""
+
+    step: str
+    trajectory: Trajectory
+
+
+class PlanMsg(Message):
+    """A plan the planner decided on, and the inputs it came from.
+
+    status: "solved" | "infeasible". cause: why planning ran ("initial",
+    "step_failed", "world_changed", ...). initial_facts are the PDDL facts
+    planned from; world_revision the world state revision.
+    """
+
+    episode_id: str
+    plan_id: int
+    status: Literal["solved", "infeasible"]
+    cost: int
+    steps: list[str]
+    cause: str = "initial"
+    reason: str = ""
+    iterations: list[PlanIteration] = msgspec.field(default_factory=list)
+    motions: list[StepMotion] = msgspec.field(default_factory=list)
+    initial_facts: list[str] = msgspec.field(default_factory=list)
+    world_revision: int = 0
+    domain_pddl: str = ""
+    problem_pddl: str = ""
+
+
+class MotionWorld(msgspec.Struct):
+    """Everything the motion planner needs to answer one request, self-contained.
+
+    scene: the validated scene (object geometry, environment); objects: current
+    poses by name (overrides the scene's); robot/arm: current robot state; held,
+    held_loc: what is in the gripper and at which location.
+    """
+
+    scene: dict[str, Any]
+    robot: BaseState
+    arm: ArmState
+    objects: list[ObjectState]
+    held: str | None = None
+    held_loc: int | None = None
+
+
+class MotionRequest(Message):
+    """Ask the motion planner for one primitive's trajectory.
+
+    step: the plan step in the paper's form ("move ladle loc1 pot loc1").
+    mode: "simulate" (feasibility check) or "execute". seed makes sampling repeatable.
+    """
+
+    request_id: str
+    step: str
+    mode: Literal["simulate", "execute"]
+    seed: int
+    world: MotionWorld
+
+
+class MotionReply(Message):
+    """The motion planner's answer to a MotionRequest (request echoed for replay).
+
+    stage on failure: "base_pose", "arm_collision", "joint_limit", "unknown_object", ...
+    object: the object the step failed on. end_robot/end_arm: the state after the step.
+    """
+
+    request_id: str
+    step: str
+    feasible: bool
+    trajectory: Trajectory = msgspec.field(default_factory=Trajectory)
+    reason: str = ""
+    stage: str = ""
+    object: str = ""
+    end_robot: BaseState | None = None
+    end_arm: ArmState | None = None
+    request: MotionRequest | None = None
+    samples: list[tuple[float, float, float]] = msgspec.field(default_factory=list)
+
+
+# --- robot ----------------------------------------------------------------
+
+
+class RobotCommand(Message):
+    """A command for the robot bridge.
+
+    kind: "trajectory" (drive then extend), "grip", "ungrip", "stop".
+    step: the plan step it executes; object: the step's main object;
+    effect: affordance effect to apply when the step ends, e.g.
+    {"kind": "do", "affordance": "liquid", "receiver": "ladle", "sender": "pot"}.
+    """
+
+    command_id: str
+    kind: Literal["trajectory", "grip", "ungrip", "stop"]
+    step: str = ""
+    trajectory: Trajectory = msgspec.field(default_factory=Trajectory)
+    object: str = ""
+    grasp_loc: int | None = None
+    effect: dict[str, str] = msgspec.field(default_factory=dict)
+
+
+class RobotState(Message):
+    """What the robot is doing, at the bridge's rate."""
+
+    base: BaseState
+    arm: ArmState
+    held: str | None = None
+    held_loc: int | None = None
+    moving: bool = False
+    command_id: str = ""
+
+
+class RobotFeedback(Message):
+    """Progress of a command. status: accepted, refused, running, succeeded, failed, stopped."""
+
+    command_id: str
+    status: Literal["accepted", "refused", "running", "succeeded", "failed", "stopped"]
+    reason: str = ""
+
+
+# --- simulation -----------------------------------------------------------
+
+
+class SimClock(Message):
+    """The simulated clock: sim_time_ns and the speed factor it runs at (0: fast as possible)."""
+
+    sim_time_ns: int
+    speed: float
+
+
+class TruthBody(msgspec.Struct):
+    """Ground truth of one body in the simulator; has: affordances it currently has."""
+
+    name: str
+    pose: Pose
+    has: list[str] = msgspec.field(default_factory=list)
+    present: bool = True
+
+
+class SimTruth(Message):
+    """Ground truth of the simulated world, the input of the simulated motion capture."""
+
+    robot: Pose
+    bodies: list[TruthBody]
+
+
+# --- episode, logs --------------------------------------------------------
+
+
+class EpisodeStatus(Message):
+    """Where the episode is. state: waiting, planning, executing, succeeded, failed, infeasible."""
+
+    episode_id: str
+    state: Literal["waiting", "planning", "executing", "succeeded", "failed", "infeasible"]
+    step_index: int = -1
+    step: str = ""
+    plan: list[str] = msgspec.field(default_factory=list)
+    reason: str = ""
+    goal_holds: bool = False
+
+
+class LogRecord(Message):
+    """A service's log line. level: debug, info, warning, error."""
+
+    level: str
+    text: str
+
+
+class DropReport(Message):
+    """A service's counters of dropped (malformed or unknown) payloads, by key."""
+
+    dropped: dict[str, int]
+    total: int
+
+
+# --- the key space ----------------------------------------------------------
+
+ROOT = "tamp"
+
+
+class Topic(msgspec.Struct, frozen=True):
+    """A key expression and the message type that travels on it.
+
+    reliable: delivered with congestion control BLOCK (never dropped silently).
+    """
+
+    key: str
+    type: type
+    reliable: bool = True
+
+
+SCENE = Topic("tamp/scene", SceneMsg)
+TASK = Topic("tamp/task", TaskMsg)
+MOCAP_FRAME = Topic("tamp/mocap/frame", MocapFrame)
+WORLD_STATE = Topic("tamp/world/state", WorldState)
+WORLD_EVENT = Topic("tamp/world/event", WorldEvent)
+PLAN = Topic("tamp/plan", PlanMsg)
+MOTION_REQUEST = Topic("tamp/motion/request", MotionRequest)
+MOTION_REPLY = Topic("tamp/motion/reply", MotionReply)
+ROBOT_COMMAND = Topic("tamp/robot/command", RobotCommand)
+ROBOT_STATE = Topic("tamp/robot/state", RobotState)
+ROBOT_FEEDBACK = Topic("tamp/robot/feedback", RobotFeedback)
+SIM_CLOCK = Topic("tamp/sim/clock", SimClock)
+SIM_TRUTH = Topic("tamp/sim/truth", SimTruth)
+EPISODE_STATUS = Topic("tamp/episode/status", EpisodeStatus)
+LOG = Topic("tamp/log/*", LogRecord)
+DROPS = Topic("tamp/drops/*", DropReport)
+
+TOPICS: tuple[Topic, ...] = (
+    SCENE,
+    TASK,
+    MOCAP_FRAME,
+    WORLD_STATE,
+    WORLD_EVENT,
+    PLAN,
+    MOTION_REQUEST,
+    MOTION_REPLY,
+    ROBOT_COMMAND,
+    ROBOT_STATE,
+    ROBOT_FEEDBACK,
+    SIM_CLOCK,
+    SIM_TRUTH,
+    EPISODE_STATUS,
+    LOG,
+    DROPS,
+)
+
+VIZ_TRANSFORMS_KEY = "tamp/viz/transforms"
+"""foxglove.FrameTransforms protobuf: robot and object poses for Rerun/Foxglove."""
+
+HEALTH_PREFIX = "tamp/health"
+"""Liveliness tokens: tamp/health/<service>."""
+
+
+def health_key(service: str) -> str:
+    """The liveliness key of a service."""
+    return f"{HEALTH_PREFIX}/{service}"
+
+
+def log_key(service: str) -> str:
+    """The key a service's log lines travel on."""
+    return f"{ROOT}/log/{service}"
+
+
+def drops_key(service: str) -> str:
+    """The key a service's drop counters travel on."""
+    return f"{ROOT}/drops/{service}"
+
+
+def topic_for_key(key: str) -> Topic | None:
+    """The topic a concrete key belongs to (wildcards of the table matched), or None."""
+    for topic in TOPICS:
+        if topic.key == key:
+            return topic
+        if topic.key.endswith("/*"):
+            prefix = topic.key[:-1]
+            rest = key[len(prefix) :]
+            if key.startswith(prefix) and rest and "/" not in rest:
+                return topic
+    return None
+
+
+def schema_name(msg_type: type) -> str:
+    """The schema name of a message type in logs, e.g. "tamp.RobotState"."""
+    return f"tamp.{msg_type.__name__}"
+
+
+def json_schema(msg_type: type) -> dict[str, Any]:
+    """The JSON Schema of a message type (what the recorder writes into MCAP)."""
+    schema = msgspec.json.schema(msg_type)
+    schema["$id"] = f"{schema_name(msg_type)}/v{SCHEMA_VERSION}"
+    return schema
+
+
+_ENCODER = msgspec.json.Encoder()
+
+
+def encode(msg: Message) -> bytes:
+    """Serialise a message to its wire form (JSON)."""
+    return _ENCODER.encode(msg)
+
+
+_DECODERS: dict[type, msgspec.json.Decoder] = {}
+
+
+def decode(payload: bytes, msg_type: type) -> Any:
+    """Parse and validate a payload; raises msgspec.ValidationError / DecodeError."""
+    decoder = _DECODERS.get(msg_type)
+    if decoder is None:
+        decoder = _DECODERS[msg_type] = msgspec.json.Decoder(msg_type)
+    msg = decoder.decode(payload)
+    if msg.header.version != SCHEMA_VERSION:
+        raise msgspec.ValidationError(
+            f"schema version {msg.header.version} is not {SCHEMA_VERSION} - at `$.header.version`"
+        )
+    return msg

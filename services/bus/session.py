@@ -1,0 +1,213 @@
+"""The one place that owns a Zenoh session: typed publish/subscribe, health, drops.
+
+A service opens a :class:`Bus`, publishes typed messages (the bus fills the
+header: sender, sequence number, stamp from the shared clock) and subscribes
+with a callback that receives decoded messages. A payload that fails to decode
+is counted per key, logged, and dropped; a callback that raises is logged and
+counted too, so a service never dies of someone else's input.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import msgspec
+import zenoh
+
+from services.bus import messages as m
+from services.bus.clock import Clock, WallClock
+
+log = logging.getLogger(__name__)
+
+Callback = Callable[[Any], None]
+
+
+def attachment_for(header: m.Header) -> bytes:
+    """The compact sender/seq attachment every put carries (the recorder reads it)."""
+    return f"{header.sender}\x1f{header.seq}\x1f{header.stamp_ns}".encode()
+
+
+def parse_attachment(raw: bytes | None) -> tuple[str, int, int] | None:
+    """(sender, seq, stamp_ns) from an attachment, or None if absent or malformed."""
+    if not raw:
+        return None
+    try:
+        sender, seq, stamp = raw.decode().split("\x1f")
+        return sender, int(seq), int(stamp)
+    except (UnicodeDecodeError, ValueError):
+        return None
+
+
+class DropCounter:
+    """Thread-safe counts of dropped payloads by key."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.by_key: dict[str, int] = {}
+
+    def count(self, key: str) -> None:
+        with self._lock:
+            self.by_key[key] = self.by_key.get(key, 0) + 1
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.by_key.values())
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.by_key)
+
+
+class Bus:
+    """A service's connection to the bus.
+
+    ``service`` names the sender of every message and the liveliness token
+    ``tamp/health/<service>``.
+    """
+
+    def __init__(self, service: str, config: zenoh.Config, clock: Clock | None = None) -> None:
+        self.service = service
+        self.session = zenoh.open(config)
+        self.clock: Clock = clock or WallClock()
+        self.drops = DropCounter()
+        self._seq: dict[str, int] = {}
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subscribers: list[Any] = []
+        self._lock = threading.Lock()
+        self._token: Any = None
+        self._closed = False
+
+    # -- publishing ---------------------------------------------------------
+
+    def _publisher(self, key: str, reliable: bool) -> zenoh.Publisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP,
+                reliability=zenoh.Reliability.RELIABLE if reliable else zenoh.Reliability.BEST_EFFORT,
+                encoding=zenoh.Encoding.APPLICATION_JSON,
+            )
+            self._publishers[key] = pub
+        return pub
+
+    def next_header(self, key: str, stamp_ns: int | None = None) -> m.Header:
+        """The header of the next message on ``key`` (sequence numbers are per key)."""
+        with self._lock:
+            seq = self._seq.get(key, 0)
+            self._seq[key] = seq + 1
+        return m.Header(sender=self.service, seq=seq,
+                        stamp_ns=self.clock.now_ns() if stamp_ns is None else stamp_ns)
+
+    def publish(self, topic: m.Topic, msg: m.Message, *, key: str | None = None,
+                stamp_ns: int | None = None) -> m.Message:
+        """Fill msg's header and put it on the topic's key (or ``key`` for wildcard topics)."""
+        key = key or topic.key
+        header = self.next_header(key, stamp_ns)
+        msg.header = header
+        self._publisher(key, topic.reliable).put(m.encode(msg), attachment=attachment_for(header))
+        return msg
+
+    def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
+                    stamp_ns: int | None = None) -> m.Header:
+        """Put an already-encoded payload (e.g. Foxglove protobuf) with a header attachment."""
+        header = self.next_header(key, stamp_ns)
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE, encoding=zenoh.Encoding(encoding))
+        pub.put(payload, attachment=attachment_for(header))
+        return header
+
+    def log(self, level: str, text: str) -> None:
+        """Log a line locally and on tamp/log/<service>."""
+        getattr(log, level if level != "warning" else "warning", log.info)(text)
+        try:
+            self.publish(m.LOG, m.LogRecord(level=level, text=text), key=m.log_key(self.service))
+        except zenoh.ZError:
+            pass  # the session is closing; the local log has it
+
+    def publish_drops(self) -> None:
+        """Publish the drop counters on tamp/drops/<service>."""
+        snap = self.drops.snapshot()
+        self.publish(m.DROPS, m.DropReport(dropped=snap, total=sum(snap.values())),
+                     key=m.drops_key(self.service))
+
+    # -- subscribing ----------------------------------------------------------
+
+    def subscribe(self, topic: m.Topic, callback: Callback, *, key: str | None = None) -> None:
+        """Call ``callback(msg)`` for every valid message on the topic; drop and count the rest."""
+        key_expr = key or topic.key
+        msg_type = topic.type
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            skey = str(sample.key_expr)
+            try:
+                msg = m.decode(sample.payload.to_bytes(), msg_type)
+            except (msgspec.ValidationError, msgspec.DecodeError, UnicodeDecodeError) as exc:
+                self.drops.count(skey)
+                log.warning("dropped malformed payload on %s: %s", skey, exc)
+                return
+            try:
+                callback(msg)
+            except Exception:  # a bug in our handler must not kill the subscriber thread
+                self.drops.count(skey)
+                log.exception("handler for %s failed", skey)
+
+        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
+        """Raw samples (the recorder and test probes use this)."""
+        self._subscribers.append(self.session.declare_subscriber(key_expr, callback))
+
+    # -- health -------------------------------------------------------------
+
+    def declare_health(self) -> None:
+        """Declare the liveliness token tamp/health/<service>."""
+        self._token = self.session.liveliness().declare_token(m.health_key(self.service))
+
+    def alive_services(self, timeout_s: float = 1.0) -> set[str]:
+        """Names of the services whose liveliness token is present."""
+        names: set[str] = set()
+        for reply in self.session.liveliness().get(f"{m.HEALTH_PREFIX}/*", timeout=timeout_s):
+            if reply.ok is not None:
+                names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
+        return names
+
+    def wait_for_services(self, services: set[str], timeout_s: float) -> set[str]:
+        """Wait until every named service is alive; returns those still missing."""
+        deadline = time.monotonic() + timeout_s
+        missing = set(services)
+        while missing and time.monotonic() < deadline:
+            missing -= self.alive_services(timeout_s=0.5)
+            if missing:
+                time.sleep(0.05)
+        return missing
+
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._token is not None:
+                self._token.undeclare()
+            for sub in self._subscribers:
+                sub.undeclare()
+            for pub in self._publishers.values():
+                pub.undeclare()
+            self.session.close()
+        except zenoh.ZError:
+            pass
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,50 @@
+"""An in-process stand-in for services.bus.session.Bus, for unit tests of service logic only."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+from services.bus import messages as m
+from services.bus.clock import ManualClock
+
+
+class FakeBus:
+    """Same publish/subscribe surface as Bus; delivers synchronously and records what was sent."""
+
+    def __init__(self, service: str = "fake", clock: Any = None) -> None:
+        self.service = service
+        self.clock = clock or ManualClock()
+        self.sent: list[tuple[str, m.Message]] = []
+        self.logs: list[tuple[str, str]] = []
+        self._subs: dict[str, list] = defaultdict(list)
+        self._seq: dict[str, int] = defaultdict(int)
+
+    def publish(self, topic: m.Topic, msg: m.Message, *, key: str | None = None,
+                stamp_ns: int | None = None) -> m.Message:
+        key = key or topic.key
+        msg.header = m.Header(sender=self.service, seq=self._seq[key],
+                              stamp_ns=self.clock.now_ns() if stamp_ns is None else stamp_ns)
+        self._seq[key] += 1
+        # round-trip through the wire form so tests catch unserialisable messages
+        msg = m.decode(m.encode(msg), type(msg))
+        self.sent.append((key, msg))
+        for cb in list(self._subs.get(topic.key, [])):
+            cb(msg)
+        return msg
+
+    def subscribe(self, topic: m.Topic, callback, *, key: str | None = None) -> None:
+        self._subs[key or topic.key].append(callback)
+
+    def log(self, level: str, text: str) -> None:
+        self.logs.append((level, text))
+
+    def declare_health(self) -> None:
+        pass
+
+    def of(self, topic: m.Topic) -> list[m.Message]:
+        """Messages sent on a topic, in order."""
+        return [msg for key, msg in self.sent if m.topic_for_key(key) == topic]
+
+    def close(self) -> None:
+        pass
