@@ -1,0 +1,61 @@
+"""The life cycle every service shares: open the bus, follow the clock, declare health, run until told to stop.
+
+A service module only says what it subscribes to and what it calls; this module
+does the rest the same way for all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from collections.abc import Callable
+
+from services.bus import messages as m
+from services.bus.clock import Clock, FollowedClock
+from services.bus.config import BusConfigError, build_config, options_from_args
+from services.bus.session import Bus
+
+DROP_REPORT_PERIOD_S = 1.0
+
+
+def open_bus(service: str, args: argparse.Namespace, *, clock: Clock | None = None,
+             follow_sim_clock: bool = True) -> Bus:
+    """A Bus for ``service`` from the parsed bus flags; follows tamp/sim/clock unless given a clock."""
+    conf = build_config(options_from_args(args))
+    if clock is None and follow_sim_clock:
+        followed = FollowedClock()
+        bus = Bus(service, conf, clock=followed)
+        bus.subscribe(m.SIM_CLOCK, lambda msg: followed.update(msg.sim_time_ns))
+        return bus
+    return Bus(service, conf, clock=clock)
+
+
+def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, threading.Event], None], *,
+                clock: Clock | None = None, follow_sim_clock: bool = True) -> int:
+    """Open the bus, call ``setup(bus, stop)``, declare health and block until SIGINT/SIGTERM or ``stop``.
+
+    Returns the process exit code: 0 on a clean stop, 2 on bad bus flags.
+    """
+    try:
+        bus = open_bus(service, args, clock=clock, follow_sim_clock=follow_sim_clock)
+    except BusConfigError as exc:
+        print(f"tamp {service}: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    try:
+        setup(bus, stop)
+        bus.declare_health()
+        last_total = -1
+        while not stop.wait(DROP_REPORT_PERIOD_S):
+            total = bus.drops.total
+            if total != last_total:
+                bus.publish_drops()
+                last_total = total
+    finally:
+        bus.close()
+    return 0
