@@ -72,11 +72,18 @@ class Trajectory(msgspec.Struct):
     """What one plan step does: base waypoints [x, y, theta], then arm waypoints [z, d].
 
     gripper_m is the aperture commanded at the end of the step (None: unchanged).
+    pre_arm: arm waypoints [z, d] executed BEFORE the base moves (raise/retract out of a
+    container so the base never drives with the arm extended); empty when not needed.
+    Execution order: pre_arm, base, then gripper_m if gripper_first else arm first:
+    gripper_first=True (grip: close, then lift; ungrip: open, then rise) runs
+    pre_arm, base, gripper_m, arm; False runs pre_arm, base, arm, gripper_m.
     """
 
     base: list[tuple[float, float, float]] = msgspec.field(default_factory=list)
     arm: list[tuple[float, float]] = msgspec.field(default_factory=list)
     gripper_m: float | None = None
+    pre_arm: list[tuple[float, float]] = msgspec.field(default_factory=list)
+    gripper_first: bool = False
 
 
 # --- scene and task ---------------------------------------------------------
