@@ -1,0 +1,196 @@
+"""The recorder's core: bus samples in, a trustworthy MCAP log out. No Zenoh here.
+
+A sample is written only if its key belongs to a known topic, it carries a valid
+sender/seq/stamp attachment and its payload decodes as the topic's type; the rest
+is counted by reason, so replay can trust every message of the log. Each
+(key, sender) gets its own channel with the topic's schema, and sequence gaps
+are counted per channel.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO, Any
+
+import msgspec
+from google.protobuf.message import DecodeError as ProtobufDecodeError
+from mcap.writer import CompressionType, Writer
+
+from services.bus import messages as m
+from services.bus import viz
+from services.bus.session import parse_attachment
+
+RECORDER_METADATA = "tamp.recorder"
+RECORDING_METADATA = "tamp.recording"
+CHUNK_SIZE_BYTES = 256 * 1024
+
+DROP_REASONS = ("malformed", "unknown_key", "no_attachment")
+
+
+@dataclass
+class SequenceGaps:
+    """Per-publisher sequence bookkeeping of one channel.
+
+    gaps: sequence numbers never seen between two seen ones; restarts: times the
+    sequence went backwards (a publisher restarted).
+    """
+
+    next_seq: int | None = None
+    gaps: int = 0
+    restarts: int = 0
+
+    def see(self, seq: int) -> None:
+        if self.next_seq is not None:
+            if seq > self.next_seq:
+                self.gaps += seq - self.next_seq
+            elif seq < self.next_seq:
+                self.restarts += 1
+        self.next_seq = seq + 1
+
+
+@dataclass(frozen=True)
+class _Encoding:
+    schema_name: str
+    schema_encoding: str
+    schema_data: bytes
+    message_encoding: str
+    validate: Callable[[bytes], Any]
+
+
+def _json_encoding(topic: m.Topic) -> _Encoding:
+    return _Encoding(
+        schema_name=m.schema_name(topic.type), schema_encoding="jsonschema",
+        schema_data=json.dumps(m.json_schema(topic.type), sort_keys=True).encode(),
+        message_encoding="json", validate=lambda data: m.decode(data, topic.type))
+
+
+def _transforms_encoding() -> _Encoding:
+    return _Encoding(
+        schema_name=viz.TRANSFORMS_SCHEMA, schema_encoding="protobuf",
+        schema_data=viz.file_descriptor_set(), message_encoding="protobuf",
+        validate=viz.decode_transforms)
+
+
+_VALIDATION_ERRORS = (msgspec.ValidationError, msgspec.DecodeError, UnicodeDecodeError, ProtobufDecodeError)
+
+
+@dataclass
+class RecorderStats:
+    """What the recorder wrote and what it refused."""
+
+    messages: int = 0
+    dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
+    dropped_keys: dict[str, int] = field(default_factory=dict)
+    channels: dict[tuple[str, str], SequenceGaps] = field(default_factory=dict)
+
+    @property
+    def gaps(self) -> int:
+        return sum(c.gaps for c in self.channels.values())
+
+    @property
+    def restarts(self) -> int:
+        return sum(c.restarts for c in self.channels.values())
+
+    def as_metadata(self) -> dict[str, str]:
+        """The "tamp.recorder" MCAP metadata (MCAP metadata values are strings)."""
+        data = {
+            "messages": str(self.messages),
+            "gaps": str(self.gaps),
+            "restarts": str(self.restarts),
+            "channels": str(len(self.channels)),
+            "schema_version": str(m.SCHEMA_VERSION),
+        }
+        for reason in DROP_REASONS:
+            data[f"dropped_{reason}"] = str(self.dropped[reason])
+        data["gaps_by_channel"] = json.dumps(
+            {f"{k}|{s}": c.gaps for (k, s), c in sorted(self.channels.items()) if c.gaps}, sort_keys=True)
+        data["dropped_by_key"] = json.dumps(dict(sorted(self.dropped_keys.items())))
+        return data
+
+    def summary_line(self) -> str:
+        dropped = ", ".join(f"{r} {self.dropped[r]}" for r in DROP_REASONS)
+        return (f"{self.messages} messages on {len(self.channels)} channels, {self.gaps} sequence gaps, "
+                f"{self.restarts} restarts; dropped: {dropped}")
+
+
+class EpisodeWriter:
+    """Writes bus samples into an MCAP stream; ``flush()`` closes the chunk so a kill loses little."""
+
+    def __init__(self, output: IO[bytes], *, scene_name: str = "episode",
+                 chunk_size: int = CHUNK_SIZE_BYTES, started_utc: str = "") -> None:
+        self._stream = output
+        self._writer = Writer(output, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        self._writer.start(profile="", library="tamp-recorder")
+        self._writer.add_metadata(RECORDING_METADATA, {
+            "scene_name": scene_name, "started_utc": started_utc, "schema_version": str(m.SCHEMA_VERSION)})
+        self._writer.flush()
+        self.stats = RecorderStats()
+        self._encodings: dict[str, _Encoding | None] = {}
+        self._schema_ids: dict[str, int] = {}
+        self._channel_ids: dict[tuple[str, str], int] = {}
+        self._finished = False
+
+    def _encoding(self, key: str) -> _Encoding | None:
+        if key not in self._encodings:
+            if key == m.VIZ_TRANSFORMS_KEY:
+                enc: _Encoding | None = _transforms_encoding()
+            else:
+                topic = m.topic_for_key(key)
+                enc = _json_encoding(topic) if topic is not None else None
+            self._encodings[key] = enc
+        return self._encodings[key]
+
+    def _drop(self, reason: str, key: str) -> str:
+        self.stats.dropped[reason] += 1
+        self.stats.dropped_keys[key] = self.stats.dropped_keys.get(key, 0) + 1
+        return reason
+
+    def add_sample(self, key: str, payload: bytes, attachment: bytes | None, receive_ns: int) -> str:
+        """Write one sample; returns "written" or the reason it was dropped."""
+        enc = self._encoding(key)
+        if enc is None:
+            return self._drop("unknown_key", key)
+        parsed = parse_attachment(attachment)
+        if parsed is None:
+            return self._drop("no_attachment", key)
+        sender, seq, stamp_ns = parsed
+        try:
+            enc.validate(payload)
+        except _VALIDATION_ERRORS:
+            return self._drop("malformed", key)
+        channel_id = self._channel(key, sender, enc)
+        self.stats.channels[(key, sender)].see(seq)
+        self._writer.add_message(channel_id=channel_id, log_time=receive_ns, data=payload,
+                                 publish_time=stamp_ns, sequence=seq)
+        self.stats.messages += 1
+        return "written"
+
+    def _channel(self, key: str, sender: str, enc: _Encoding) -> int:
+        channel_id = self._channel_ids.get((key, sender))
+        if channel_id is None:
+            schema_id = self._schema_ids.get(enc.schema_name)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    enc.schema_name, enc.schema_encoding, enc.schema_data)
+                self._schema_ids[enc.schema_name] = schema_id
+            channel_id = self._writer.register_channel(key, enc.message_encoding, schema_id,
+                                                       metadata={"sender": sender})
+            self._channel_ids[(key, sender)] = channel_id
+            self.stats.channels[(key, sender)] = SequenceGaps()
+        return channel_id
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to the file (what survives a SIGKILL)."""
+        if not self._finished:
+            self._writer.flush()
+
+    def finish(self) -> None:
+        """Write the statistics metadata, summary and footer (idempotent)."""
+        if self._finished:
+            return
+        self._finished = True
+        self._writer.add_metadata(RECORDER_METADATA, self.stats.as_metadata())
+        self._writer.finish()
+        self._stream.flush()

@@ -1,0 +1,85 @@
+"""Real-Zenoh helpers for recorder and replay tests: a router in a thread, client buses, processes."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from services.bus.config import BusOptions, build_config
+from services.bus.router import router_config, run_router
+from services.bus.session import Bus
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextmanager
+def router() -> Iterator[str]:
+    """A zenoh router on a free port, in a thread; yields its endpoint once it answers."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    stop = threading.Event()
+    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
+    thread.start()
+    try:
+        with client_bus("probe", endpoint) as probe:
+            assert not probe.wait_for_services({"router"}, timeout_s=10.0), "router did not come up"
+        yield endpoint
+    finally:
+        stop.set()
+        thread.join(timeout=5)
+
+
+@contextmanager
+def client_bus(service: str, endpoint: str) -> Iterator[Bus]:
+    bus = Bus(service, build_config(BusOptions(connect=[endpoint])))
+    try:
+        yield bus
+    finally:
+        bus.close()
+
+
+def tamp(*args: str, **kwargs) -> subprocess.Popen:
+    """Start `tamp ARGS` as a real process (the module entry point, so PATH does not matter)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "services.cli", *args], cwd=REPO, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+
+
+def start_recorder(endpoint: str, out: Path, bus: Bus) -> subprocess.Popen:
+    """`tamp record` as a process; returns once its health token is up (its subscriber is live)."""
+    proc = tamp("record", "-o", str(out), "-e", endpoint)
+    missing = bus.wait_for_services({"recorder"}, timeout_s=20.0)
+    if missing:
+        proc.kill()
+        _, err = proc.communicate()
+        raise AssertionError(f"recorder never became healthy: {err}")
+    return proc
+
+
+def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 20.0) -> tuple[int, str]:
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=timeout_s)
+    return proc.returncode, err
+
+
+def wait_until(predicate, timeout_s: float = 10.0, period_s: float = 0.02) -> bool:
+    """Poll ``predicate`` until true or timeout (a condition, not a fixed sleep)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(period_s)
+    return predicate()
