@@ -274,6 +274,8 @@ class RobotCommand(Message):
     object: str = ""
     grasp_loc: int | None = None
     effect: dict[str, str] = msgspec.field(default_factory=dict)
+    speeds: dict[str, float] = msgspec.field(default_factory=dict)
+    """Optional caps below the robot's limits: base_m_s, base_rad_s, lift_m_s, arm_m_s, gripper_m_s."""
 
 
 class RobotState(Message):
