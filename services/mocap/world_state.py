@@ -1,0 +1,280 @@
+"""The world-state estimator: mocap frames and robot state in, WorldState and WorldEvents out.
+
+Pure core (no bus, no wall clock): every input carries its stamp in the time
+base and every decision is made on those stamps. The estimator publishes
+little: a new :class:`~services.bus.messages.WorldState` only when something
+changed beyond a threshold (pose, tracking, a fact, what is held) and at a low
+steady rate otherwise, and a :class:`~services.bus.messages.WorldEvent` naming
+the cause of each change. A tracking dropout shorter than the lost timeout is
+not an event.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.bus import messages as m
+from services.mocap import facts as f
+from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
+from services.mocap.geometry import angle_between, distance, quat_from_rpy, quat_from_yaw, yaw_of
+from services.scene.model import Scene, SceneObject
+
+log = logging.getLogger(__name__)
+
+NS_PER_S = 1_000_000_000
+
+
+@dataclass
+class Thresholds:
+    """When a change is worth telling. Distances in m, angles in rad, times in ns of the time base."""
+
+    position_m: float = 0.02
+    angle_rad: float = math.radians(5.0)
+    arm_m: float = 0.02
+    moved_m: float = 0.05
+    lost_timeout_ns: int = NS_PER_S // 2
+    steady_period_ns: int = NS_PER_S
+    min_period_ns: int = NS_PER_S // 20
+    at_tolerance_m: float = 0.05
+    inside_margin_m: float = 0.0
+
+
+@dataclass
+class Update:
+    """What one input produced: a state to publish (or None) and events, all stamped stamp_ns."""
+
+    stamp_ns: int
+    state: m.WorldState | None = None
+    events: list[m.WorldEvent] = field(default_factory=list)
+
+
+def default_gripper() -> f.GripperFn | None:
+    """The Stretch gripper point from services.motion.stretch, or None when that module is absent."""
+    try:
+        from services.motion.stretch import gripper_position  # optional: written in parallel
+    except ImportError:
+        return None
+
+    def gripper(base: m.BaseState, arm: m.ArmState) -> np.ndarray:
+        return np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), float)[:3]
+
+    return gripper
+
+
+def scene_pose(obj: SceneObject) -> m.Pose:
+    """An object's pose as the scene file gives it."""
+    return m.Pose(position=tuple(obj.pose.position), orientation=quat_from_rpy(*obj.pose.rpy))  # type: ignore[arg-type]
+
+
+_EVENT_ORDER = {"removed": 0, "lost": 1, "found": 2, "moved": 3, "fact_removed": 4, "fact_added": 5}
+
+
+class WorldStateEstimator:
+    """Keeps the world state of one scene and decides when it changed.
+
+    gripper: (base, arm) -> world gripper point, for robot_at facts; default the
+    Stretch model if installed, else no robot_at facts unless a tool is held.
+    """
+
+    def __init__(self, scene: Scene, thresholds: Thresholds | None = None,
+                 gripper: f.GripperFn | None | Callable[[], f.GripperFn | None] = default_gripper) -> None:
+        self.scene = scene
+        self.t = thresholds or Thresholds()
+        self.gripper = gripper() if gripper is default_gripper else gripper  # type: ignore[operator]
+        if self.gripper is None:
+            log.warning("services.motion.stretch not available: robot_at facts only while holding a tool")
+        self.names = sorted(o.name for o in scene.objects)
+        self.poses: dict[str, m.Pose] = {o.name: scene_pose(o) for o in scene.objects}
+        self.last_seen_ns: dict[str, int] = {}
+        self.lost: set[str] = set()
+        self.removed: set[str] = set()
+        self.has: dict[str, set[str]] = f.scene_has(scene)
+        self.observed_has: dict[str, set[str]] = {}
+        self.robot = f.RobotView(base=m.BaseState(x=scene.robot.pose.x, y=scene.robot.pose.y,
+                                                  theta=scene.robot.pose.theta), arm=m.ArmState())
+        self.facts: list[str] = []
+        self.revision = 0
+        self._moved_ref: dict[str, tuple[float, float, float]] = {
+            n: self.poses[n].position for n in self.names}
+        self._published: m.WorldState | None = None
+        self._last_publish_ns: int | None = None
+        self._started_ns: int | None = None
+        self._robot_seen = False
+        self._found_again: set[str] = set()
+        self._announced_removed: set[str] = set()
+        self.facts = self._compute_facts()
+
+    # -- inputs ---------------------------------------------------------------
+
+    def on_frame(self, frame: Frame) -> Update:
+        """A filtered mocap frame: poses of tracked bodies, tracking of the rest."""
+        if self._started_ns is None:
+            self._started_ns = frame.stamp_ns
+        for body in frame.bodies:
+            if not body.tracked:
+                continue
+            if body.name == ROBOT_BODY:
+                self._robot_seen = True
+                p = body.pose
+                self.robot.base = m.BaseState(x=p.position[0], y=p.position[1], theta=yaw_of(p.orientation))
+            elif body.name in self.poses:
+                self.poses[body.name] = body.pose
+                self.last_seen_ns[body.name] = frame.stamp_ns
+        return self._evaluate(frame.stamp_ns)
+
+    def on_contents(self, obs: ContentsObservation) -> Update:
+        """What perception (the simulator) says each object holds and whether it is still there."""
+        for name, kinds in obs.has.items():
+            if name in self.poses:
+                self.observed_has[name] = {f.affordance_kind(k) for k in kinds}
+        for name, present in obs.present.items():
+            if name in self.poses and not present:
+                self.removed.add(name)
+            elif name in self.removed:
+                self.removed.discard(name)
+                self._found_again.add(name)
+        return self._evaluate(obs.stamp_ns)
+
+    def on_robot_state(self, state: m.RobotState) -> Update:
+        """The bridge's robot state: arm, held object; the base too until mocap sees the robot."""
+        self.robot.arm = state.arm
+        self.robot.held = state.held
+        self.robot.held_loc = state.held_loc
+        if not self._robot_seen:
+            self.robot.base = state.base
+        return self._evaluate(state.header.stamp_ns)
+
+    def tick(self, now_ns: int) -> Update:
+        """Time passed with no input (a source went silent): timeouts and the steady rate."""
+        return self._evaluate(now_ns)
+
+    # -- internals ------------------------------------------------------------
+
+    def _live_names(self) -> list[str]:
+        return [n for n in self.names if n not in self.removed]
+
+    def _current_has(self) -> dict[str, set[str]]:
+        merged = {n: set(v) for n, v in self.has.items()}
+        merged.update({n: set(v) for n, v in self.observed_has.items()})
+        return merged
+
+    def _compute_facts(self) -> list[str]:
+        live = self._live_names()
+        poses = {n: self.poses[n] for n in live}
+        pairs = f.inside_pairs(self.scene, poses, self.t.inside_margin_m)
+        # derived contents are sticky: a ladle lifted out of the pot still carries the soup
+        self.has = f.propagate_has(self.scene, self._current_has(), pairs, observed=self.observed_has)
+        for name in self.observed_has:
+            self.has[name] = set(self.observed_has[name])
+        effector = f.end_effector(self.scene, poses, self.robot, self.gripper)
+        at = f.robot_at_facts(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m)
+        return f.fact_strings(pairs, self.has, self.robot, at, live)
+
+    def _event(self, kind: str, obj: str, detail: str = "") -> m.WorldEvent:
+        return m.WorldEvent(kind=kind, object=obj, detail=detail)
+
+    def _tracking_events(self, now_ns: int) -> list[m.WorldEvent]:
+        events = []
+        start = self._started_ns if self._started_ns is not None else now_ns
+        for name in self._live_names():
+            seen = self.last_seen_ns.get(name, start)
+            if name in self.lost and now_ns - seen <= self.t.lost_timeout_ns:
+                self.lost.discard(name)
+                events.append(self._event("found", name, "tracked again"))
+            elif (name not in self.lost and self._started_ns is not None
+                  and now_ns - seen > self.t.lost_timeout_ns):
+                self.lost.add(name)
+                events.append(self._event("lost", name, f"untracked for {(now_ns - seen) / 1e9:.3f} s"))
+        return events
+
+    def _moved_events(self) -> list[m.WorldEvent]:
+        events = []
+        for name in self._live_names():
+            pos = self.poses[name].position
+            if name == self.robot.held or name in self.lost:
+                self._moved_ref[name] = pos  # the robot moves what it holds; that is no surprise
+                continue
+            d = distance(pos, self._moved_ref[name])
+            if d > self.t.moved_m:
+                events.append(self._event("moved", name, f"{d:.3f} m"))
+                self._moved_ref[name] = pos
+        return events
+
+    def _snapshot(self) -> m.WorldState:
+        objects = [m.ObjectState(name=n, pose=self.poses[n], tracked=n not in self.lost)
+                   for n in self._live_names()]
+        return m.WorldState(revision=self.revision, robot=self.robot.base, arm=self.robot.arm,
+                            objects=objects, facts=list(self.facts), held=self.robot.held,
+                            held_loc=self.robot.held_loc)
+
+    def _poses_changed(self, old: m.WorldState, new: m.WorldState) -> bool:
+        ob, nb = old.robot, new.robot
+        if math.dist((ob.x, ob.y), (nb.x, nb.y)) > self.t.position_m:
+            return True
+        if abs(math.remainder(ob.theta - nb.theta, math.tau)) > self.t.angle_rad:
+            return True
+        if (abs(old.arm.lift_m - new.arm.lift_m) > self.t.arm_m
+                or abs(old.arm.extension_m - new.arm.extension_m) > self.t.arm_m
+                or abs(old.arm.gripper_m - new.arm.gripper_m) > self.t.arm_m):
+            return True
+        before = {o.name: o.pose for o in old.objects}
+        for obj in new.objects:
+            prev = before.get(obj.name)
+            if prev is None:
+                return True
+            if distance(prev.position, obj.pose.position) > self.t.position_m:
+                return True
+            if angle_between(prev.orientation, obj.pose.orientation) > self.t.angle_rad:
+                return True
+        return False
+
+    def _evaluate(self, now_ns: int) -> Update:
+        events = [self._event("found", name, "present again") for name in sorted(self._found_again)]
+        self._found_again = set()
+        newly_removed = sorted(self.removed - self._announced_removed)
+        events += [self._event("removed", n, "no longer present") for n in newly_removed]
+        self._announced_removed = set(self.removed)
+        events += self._tracking_events(now_ns)
+        events += self._moved_events()
+        facts = self._compute_facts()
+        old, new = set(self.facts), set(facts)
+        events += [self._event("fact_removed", f.fact_object(x), x) for x in sorted(old - new)]
+        events += [self._event("fact_added", f.fact_object(x), x) for x in sorted(new - old)]
+        self.facts = facts
+        events.sort(key=lambda e: (_EVENT_ORDER[e.kind], e.object, e.detail))
+
+        candidate = self._snapshot()
+        prev = self._published
+        structural = (prev is None or bool(events) or prev.held != candidate.held
+                      or prev.held_loc != candidate.held_loc
+                      or [(o.name, o.tracked) for o in prev.objects]
+                      != [(o.name, o.tracked) for o in candidate.objects])
+        since = None if self._last_publish_ns is None else now_ns - self._last_publish_ns
+        changed = structural or (self._poses_changed(prev, candidate)  # type: ignore[arg-type]
+                                 and (since is None or since >= self.t.min_period_ns))
+        steady = since is not None and since >= self.t.steady_period_ns
+        if not (changed or steady):
+            return Update(stamp_ns=now_ns, events=[])
+        if changed:
+            self.revision += 1
+            candidate.revision = self.revision
+        for event in events:
+            event.revision = self.revision
+        self._published = candidate
+        self._last_publish_ns = now_ns
+        return Update(stamp_ns=now_ns, state=candidate, events=events)
+
+    @property
+    def state(self) -> m.WorldState:
+        """The current world state (what would be published now)."""
+        return self._snapshot()
+
+
+def robot_pose(base: m.BaseState) -> m.Pose:
+    """The robot base as a 3-D pose (for viewers)."""
+    return m.Pose(position=(base.x, base.y, 0.0), orientation=quat_from_yaw(base.theta))
