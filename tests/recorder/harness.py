@@ -13,6 +13,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import zenoh
+
 from services.bus.config import BusOptions, build_config
 from services.bus.router import router_config, run_router
 from services.bus.session import Bus
@@ -34,12 +36,20 @@ def router() -> Iterator[str]:
     thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
     thread.start()
     try:
-        with client_bus("probe", endpoint) as probe:
-            assert not probe.wait_for_services({"router"}, timeout_s=10.0), "router did not come up"
+        assert wait_until(lambda: _answers(endpoint), timeout_s=20.0), "router did not come up"
         yield endpoint
     finally:
         stop.set()
         thread.join(timeout=5)
+
+
+def _answers(endpoint: str) -> bool:
+    """A client can connect and sees the router's health token (connecting fails until it listens)."""
+    try:
+        with client_bus("probe", endpoint) as probe:
+            return not probe.wait_for_services({"router"}, timeout_s=2.0)
+    except zenoh.ZError:
+        return False
 
 
 @contextmanager

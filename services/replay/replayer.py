@@ -1,0 +1,155 @@
+"""`tamp replay`: put a log back on the bus with its original timing, or verify it.
+
+Messages go out raw, with their original sender/seq/stamp attachment, so a
+recorder of the second run sees the same publishers and sequence numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from services.bus.config import BusConfigError
+from services.bus.messages import Header
+from services.bus.service import open_bus
+from services.bus.session import Bus, attachment_for
+from services.recorder.logfile import LogError, LoggedMessage, LogReader
+from services.replay.playback import PlaybackProgress, play, select_messages
+from services.replay.verify import verify_messages
+
+SERVICE = "replay"
+MAX_DIFFS_SHOWN = 10
+
+_ENCODINGS = {"json": zenoh.Encoding.APPLICATION_JSON, "protobuf": zenoh.Encoding("application/protobuf")}
+
+
+def load_log(path: str, *, prog: str) -> tuple[list[LoggedMessage], LogReader] | None:
+    """Every readable message of the log, or None after printing one line on what is wrong."""
+    try:
+        reader = LogReader(Path(path), tolerant=True)
+        messages = list(reader.messages())
+    except LogError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return None
+    if reader.truncated:
+        print(f"{prog}: {path}: {reader.error}; using what was readable", file=sys.stderr)
+    return messages, reader
+
+
+class LogPublisher:
+    """One Zenoh publisher per logged key, putting payloads with their original header attachment."""
+
+    def __init__(self, bus: Bus, messages: list[LoggedMessage]) -> None:
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        for msg in messages:
+            if msg.topic not in self._publishers:
+                self._publishers[msg.topic] = bus.session.declare_publisher(
+                    msg.topic, congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE,
+                    encoding=_ENCODINGS.get(msg.message_encoding, zenoh.Encoding.APPLICATION_OCTET_STREAM))
+
+    def wait_for_subscribers(self, timeout_s: float, stop: threading.Event) -> bool:
+        """Wait until some subscriber matches one of the keys (a recorder, a planner...)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not stop.is_set():
+            if any(pub.matching_status for pub in self._publishers.values()):
+                return True
+            stop.wait(0.02)
+        return False
+
+    def publish(self, msg: LoggedMessage) -> None:
+        header = Header(sender=msg.sender, seq=msg.seq, stamp_ns=msg.publish_time_ns)
+        self._publishers[msg.topic].put(msg.data, attachment=attachment_for(header))
+
+    def close(self) -> None:
+        for pub in self._publishers.values():
+            pub.undeclare()
+
+
+class StatusLine:
+    """A one-line progress report on stderr, refreshed at most ten times a second."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self._last = 0.0
+
+    def __call__(self, progress: PlaybackProgress) -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self._last < 0.1 and progress.sent % progress.total):
+            return
+        self._last = now
+        loop = f" loop {progress.loop + 1}" if progress.loop else ""
+        done = (progress.sent - 1) % progress.total + 1
+        sys.stderr.write(f"\rtamp replay: {done}/{progress.total} messages{loop}, "
+                         f"sim time {progress.sim_time_ns / 1e9:.3f} s   ")
+        sys.stderr.flush()
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    """Publish the log (or --verify it); exit 0 ok, 1 verify differences, 2 bad log, 130 SIGINT."""
+    if args.verify:
+        return run_verify(args)
+    if args.rate < 0:
+        print(f"tamp replay: --rate {args.rate}: must be >= 0", file=sys.stderr)
+        return 2
+    loaded = load_log(args.log, prog="tamp replay")
+    if loaded is None:
+        return 2
+    messages, reader = loaded
+    selected = select_messages(messages, start_s=args.start, topics=args.topics or ())
+    if not selected:
+        print(f"tamp replay: {args.log}: no messages to play (start {args.start} s, topics "
+              f"{args.topics or 'all'})", file=sys.stderr)
+        return 2 if reader.truncated else 0
+    try:
+        bus = open_bus(SERVICE, args, follow_sim_clock=False)
+    except (BusConfigError, zenoh.ZError) as exc:
+        print(f"tamp replay: cannot open the bus: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    status = StatusLine(enabled=not args.quiet)
+    try:
+        publisher = LogPublisher(bus, selected)
+        if args.wait_subscribers > 0 and not publisher.wait_for_subscribers(args.wait_subscribers, stop):
+            print(f"tamp replay: nobody subscribes to the logged keys after {args.wait_subscribers} s; "
+                  "playing anyway", file=sys.stderr)
+        sent = play(selected, publisher.publish, rate=args.rate, now_s=time.monotonic, wait_s=stop.wait,
+                    loop=args.loop, on_progress=status)
+        publisher.close()
+    finally:
+        bus.close()
+    if status.enabled:
+        sys.stderr.write("\n")
+    print(f"tamp replay: sent {sent} messages"
+          f"{' (stopped)' if stop.is_set() else ''}", file=sys.stderr)
+    if stop.is_set():
+        return 130
+    return 2 if reader.truncated else 0
+
+
+def run_verify(args: argparse.Namespace) -> int:
+    """`tamp replay LOG --verify`: recompute the logged outputs and compare them message by message."""
+    loaded = load_log(args.log, prog="tamp replay --verify")
+    if loaded is None:
+        return 2
+    messages, _ = loaded
+    report = verify_messages(select_messages(messages, start_s=args.start, topics=args.topics or ()))
+    for topic, why in sorted(report.unavailable.items()):
+        print(f"tamp replay --verify: cannot verify {topic}: {why}", file=sys.stderr)
+    for diff in report.differences[:MAX_DIFFS_SHOWN]:
+        print(f"DIFFERENT {diff.describe()}")
+    if report.different > MAX_DIFFS_SHOWN:
+        print(f"... and {report.different - MAX_DIFFS_SHOWN} more different messages")
+    print(f"tamp replay --verify: {report.summary_line()}")
+    if report.compared == 0 and not report.unavailable:
+        print("tamp replay --verify: nothing in this log has a verifier (no outputs to recompute)")
+    return 0 if report.passed else 1

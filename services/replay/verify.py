@@ -1,0 +1,197 @@
+"""Deterministic replay: recompute every logged output from its logged inputs and compare.
+
+Each entry of :data:`VERIFIERS` maps a topic key to ``recompute(logged_msg,
+context) -> expected_msg | None``; None means "this message cannot be
+recomputed" (e.g. a reply that does not echo its request) and is counted as
+skipped. Outputs are compared as plain structures with the header removed,
+floats exactly: the system is deterministic, so any difference is a bug.
+
+Adding a verifier is a three-line change: write the function (import the
+service's core lazily inside it, so verify runs even where that service is
+absent) and add it to the table::
+
+    def _recompute_plan(logged: m.PlanMsg, context: VerifyContext) -> m.PlanMsg | None:
+        from services.planner.feasibility import plan_from_msg   # lazy
+        return plan_from_msg(logged, context.latest)
+
+    VERIFIERS[m.PLAN.key] = _recompute_plan        # or add it to the dict literal below
+
+``context.latest`` holds the latest decoded message of every key seen before
+the one being verified (the scene, the world state...), for verifiers whose
+inputs travel on other topics.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+
+from services.bus import messages as m
+from services.recorder.logfile import LoggedMessage
+
+
+class VerifierUnavailable(RuntimeError):
+    """The core a verifier needs is not importable here (e.g. its package is not installed)."""
+
+
+@dataclass
+class VerifyContext:
+    """What a verifier may know besides the message: the latest message of every key seen so far."""
+
+    latest: dict[str, Any] = field(default_factory=dict)
+
+
+Recompute = Callable[[Any, VerifyContext], Any]
+
+
+def _recompute_motion_reply(logged: m.MotionReply, context: VerifyContext) -> m.MotionReply | None:
+    """The motion planner is pure: the echoed request must give the same reply again."""
+    if logged.request is None:
+        return None
+    try:
+        from services.motion.primitives import plan_motion
+    except ImportError as exc:
+        raise VerifierUnavailable(
+            f"services.motion.primitives.plan_motion is not importable ({exc})") from None
+    expected = plan_motion(logged.request)
+    if expected.request is None:
+        # the echo is the input, added by the service shell; it is not an output to compare
+        expected.request = logged.request
+    return expected
+
+
+VERIFIERS: dict[str, Recompute] = {
+    m.MOTION_REPLY.key: _recompute_motion_reply,
+}
+
+
+def comparable(msg: Any) -> Any:
+    """A message as plain data without its header (the header is transport, not output)."""
+    data = msgspec.to_builtins(msg)
+    if isinstance(data, dict):
+        data.pop("header", None)
+    return data
+
+
+def _same_float(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def first_difference(logged: Any, expected: Any, path: str = "$") -> tuple[str, Any, Any] | None:
+    """(key path, logged value, recomputed value) of the first difference, or None if equal."""
+    if isinstance(logged, dict) and isinstance(expected, dict):
+        for key in sorted(set(logged) | set(expected), key=str):
+            if key not in logged or key not in expected:
+                return (f"{path}.{key}", logged.get(key, "<absent>"), expected.get(key, "<absent>"))
+            diff = first_difference(logged[key], expected[key], f"{path}.{key}")
+            if diff:
+                return diff
+        return None
+    if isinstance(logged, (list, tuple)) and isinstance(expected, (list, tuple)):
+        for i, (a, b) in enumerate(zip(logged, expected, strict=False)):
+            diff = first_difference(a, b, f"{path}[{i}]")
+            if diff:
+                return diff
+        if len(logged) != len(expected):
+            return (f"{path}.length", len(logged), len(expected))
+        return None
+    if isinstance(logged, float) and isinstance(expected, float):
+        return None if _same_float(logged, expected) else (path, logged, expected)
+    if type(logged) is not type(expected) or logged != expected:
+        return (path, logged, expected)
+    return None
+
+
+@dataclass
+class Difference:
+    """One logged output that the recomputation does not reproduce."""
+
+    topic: str
+    sender: str
+    seq: int
+    publish_time_ns: int
+    path: str
+    logged: Any
+    recomputed: Any
+
+    def describe(self) -> str:
+        return (f"{self.topic} seq {self.seq} from {self.sender} at t={self.publish_time_ns / 1e9:.3f} s: "
+                f"{self.path}: logged {self.logged!r} vs recomputed {self.recomputed!r}")
+
+
+@dataclass
+class VerifyReport:
+    """Counts of the verification and the differences found."""
+
+    compared: int = 0
+    identical: int = 0
+    skipped: int = 0
+    undecodable: int = 0
+    differences: list[Difference] = field(default_factory=list)
+    unavailable: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def different(self) -> int:
+        return len(self.differences)
+
+    @property
+    def passed(self) -> bool:
+        return not self.differences and not self.unavailable and not self.undecodable
+
+    def summary_line(self) -> str:
+        line = (f"compared {self.compared}, identical {self.identical}, different {self.different}, "
+                f"skipped {self.skipped}")
+        if self.undecodable:
+            line += f", undecodable {self.undecodable}"
+        return line
+
+
+def verify_messages(messages: Iterable[LoggedMessage], verifiers: dict[str, Recompute] | None = None
+                    ) -> VerifyReport:
+    """Recompute every message that has a verifier and compare it with the logged one."""
+    verifiers = VERIFIERS if verifiers is None else verifiers
+    report = VerifyReport()
+    context = VerifyContext()
+    for logged in messages:
+        topic = m.topic_for_key(logged.topic)
+        if topic is None or logged.message_encoding != "json":
+            continue
+        try:
+            msg = m.decode(logged.data, topic.type)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            report.undecodable += 1
+            continue
+        recompute = verifiers.get(logged.topic) or verifiers.get(topic.key)
+        if recompute is not None and logged.topic not in report.unavailable:
+            _verify_one(logged, msg, recompute, context, report)
+        context.latest[logged.topic] = msg
+    return report
+
+
+def _verify_one(logged: LoggedMessage, msg: Any, recompute: Recompute, context: VerifyContext,
+                report: VerifyReport) -> None:
+    try:
+        expected = recompute(msg, context)
+    except VerifierUnavailable as exc:
+        report.unavailable[logged.topic] = str(exc)
+        return
+    except Exception as exc:  # a recomputation that crashes is a difference, not the end of verify
+        report.compared += 1
+        report.differences.append(Difference(logged.topic, logged.sender, logged.seq, logged.publish_time_ns,
+                                             "$", "<the logged message>",
+                                             f"<recompute raised {type(exc).__name__}: {exc}>"))
+        return
+    if expected is None:
+        report.skipped += 1
+        return
+    report.compared += 1
+    diff = first_difference(comparable(msg), comparable(expected))
+    if diff is None:
+        report.identical += 1
+    else:
+        report.differences.append(Difference(logged.topic, logged.sender, logged.seq, logged.publish_time_ns,
+                                             *diff))
