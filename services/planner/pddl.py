@@ -1,0 +1,193 @@
+"""PDDL domain and problem text generated from a scene (paper section III-B-1).
+
+Nothing here knows about ladles or soup: the affordance names, objects and
+locations all come from the scene. Everything is emitted in sorted order so
+the same scene always gives byte-identical text (and Fast Downward, which is
+deterministic on identical input, the same plan).
+
+Encoding choices the paper leaves open:
+
+- ``at(?o ?l)`` is the robot's one location. While carrying, ``move`` takes the
+  robot from its held object's grasp point ``at(h hl)`` to a destination, and
+  ``do_a``/``cease_a`` hand it back to ``at(h hl)``: geometrically the gripper is
+  always at the held object's grasp point, so this is true, and it keeps
+  ``move`` ground without a "from" parameter (the paper prints
+  ``move ladle loc1 pot loc1`` with the held object first).
+- ``held_at(?o ?l)`` records the grasp location; ``has_loc(?o ?l)`` and
+  ``loc_<a>(?o ?l)`` say which manipulation points an object has and for which
+  affordance (the k-th affordance entry is ``loc<k>``).
+- ``man_disable(A B)`` forbids every step that brings A to B or makes them
+  interact, with ``idle`` standing for the empty gripper: ``gofromto F T`` is
+  blocked by (F, T) and (idle, T), ``grip O`` by (idle, O), ``move H D`` by
+  (H, D), ``do_a R S`` by (R, S), ``cease_a S R`` by (S, R).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from services.planner.symbolic_state import SymbolicState, initial_state, loc_name
+from services.scene.goal import parse_goal
+from services.scene.load import IDLE, derive_can_carry
+from services.scene.model import Scene
+
+DOMAIN_NAME = "affordance-tamp"
+REQUIREMENTS = "(:requirements :strips :typing :negative-preconditions :conditional-effects :action-costs)"
+
+
+def affordance_names(scene: Scene) -> list[str]:
+    """Every distinct affordance name of the scene, sorted."""
+    return sorted({aff.name for obj in scene.objects for aff in obj.affordances})
+
+
+def planning_objects(scene: Scene) -> list[str]:
+    """Objects the planner reasons about: those with affordances (the rest are obstacles), sorted."""
+    return sorted(obj.name for obj in scene.objects if obj.affordances)
+
+
+def location_count(scene: Scene) -> int:
+    """How many loc<k> symbols the problem needs (at least 1, for idle)."""
+    return max([1, *(len(obj.affordances) for obj in scene.objects)])
+
+
+def domain_pddl(scene: Scene) -> str:
+    """The domain: fixed predicates and skills plus do_/cease_ per affordance."""
+    affs = affordance_names(scene)
+    preds = [
+        "(gripped ?o - obj)",
+        "(at ?o - obj ?l - loc)",
+        "(can_carry ?o - obj)",
+        "(is_robot_carrying)",
+        "(man_disable ?o1 - obj ?o2 - obj)",
+        "(has_loc ?o - obj ?l - loc)",
+        "(held_at ?o - obj ?l - loc)",
+    ]
+    for a in affs:
+        preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)"]
+    actions = [_GOFROMTO, _MOVE, _GRIP, _UNGRIP]
+    for a in affs:
+        actions += [_do_action(a), _cease_action(a)]
+    lines = [
+        f"(define (domain {DOMAIN_NAME})",
+        f"  {REQUIREMENTS}",
+        "  (:types obj loc)",
+        f"  (:constants {IDLE} - obj)",
+        "  (:predicates",
+        *(f"    {p}" for p in preds),
+        "  )",
+        "  (:functions (total-cost) - number)",
+        *actions,
+        ")",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+_COST = "(increase (total-cost) 1)"
+
+_GOFROMTO = f"""  (:action gofromto
+    :parameters (?from - obj ?fl - loc ?to - obj ?tl - loc)
+    :precondition (and (not (is_robot_carrying)) (at ?from ?fl) (has_loc ?to ?tl)
+                       (not (man_disable ?from ?to)) (not (man_disable {IDLE} ?to)))
+    :effect (and (not (at ?from ?fl)) (at ?to ?tl) {_COST}))"""
+
+_MOVE = f"""  (:action move
+    :parameters (?from - obj ?fl - loc ?to - obj ?tl - loc)
+    :precondition (and (is_robot_carrying) (gripped ?from) (held_at ?from ?fl) (at ?from ?fl)
+                       (has_loc ?to ?tl) (not (man_disable ?from ?to)))
+    :effect (and (not (at ?from ?fl)) (at ?to ?tl) {_COST}))"""
+
+_GRIP = f"""  (:action grip
+    :parameters (?o - obj ?l - loc)
+    :precondition (and (not (gripped ?o)) (not (is_robot_carrying)) (at ?o ?l) (can_carry ?o)
+                       (has_loc ?o ?l) (not (man_disable {IDLE} ?o)))
+    :effect (and (gripped ?o) (is_robot_carrying) (held_at ?o ?l) {_COST}))"""
+
+_UNGRIP = f"""  (:action ungrip
+    :parameters (?o - obj)
+    :precondition (and (gripped ?o))
+    :effect (and (not (gripped ?o)) (not (is_robot_carrying))
+                 (forall (?l - loc) (not (held_at ?o ?l))) {_COST}))"""
+
+
+def _do_action(a: str) -> str:
+    """Receiver ?r (held at ?rl) takes affordance a from sender ?s where the robot is."""
+    return f"""  (:action do_{a}
+    :parameters (?r - obj ?rl - loc ?s - obj ?sl - loc)
+    :precondition (and (gripped ?r) (held_at ?r ?rl) (at ?s ?sl) (loc_{a} ?r ?rl) (loc_{a} ?s ?sl)
+                       (able_{a} ?r) (has_{a} ?s) (not (man_disable ?r ?s)))
+    :effect (and (has_{a} ?r) (not (at ?s ?sl)) (at ?r ?rl) {_COST}))"""
+
+
+def _cease_action(a: str) -> str:
+    """Held sender ?s gives affordance a to receiver ?r where the robot is, and loses it."""
+    return f"""  (:action cease_{a}
+    :parameters (?s - obj ?sl - loc ?r - obj ?rl - loc)
+    :precondition (and (gripped ?s) (held_at ?s ?sl) (at ?r ?rl) (loc_{a} ?s ?sl) (loc_{a} ?r ?rl)
+                       (has_{a} ?s) (able_{a} ?r) (not (man_disable ?s ?r)))
+    :effect (and (has_{a} ?r) (not (has_{a} ?s)) (not (at ?r ?rl)) (at ?s ?sl) {_COST}))"""
+
+
+def problem_facts(scene: Scene, state: SymbolicState | None = None,
+                  extra_disable: Iterable[tuple[str, str]] = ()) -> list[str]:
+    """The initial facts of the problem as PDDL atoms "(pred a b)", sorted, without duplicates."""
+    state = state if state is not None else initial_state(scene)
+    objects = set(planning_objects(scene)) | {IDLE}
+    can_carry = derive_can_carry(scene)
+    facts: set[tuple[str, ...]] = {("has_loc", IDLE, loc_name(1)), ("at", *state.at)}
+    for obj in scene.objects:
+        if not obj.affordances:
+            continue
+        if can_carry.get(obj.name):
+            facts.add(("can_carry", obj.name))
+        for k, aff in enumerate(obj.affordances, start=1):
+            facts.add(("has_loc", obj.name, loc_name(k)))
+            facts.add((f"loc_{aff.name}", obj.name, loc_name(k)))
+            if aff.able:
+                facts.add((f"able_{aff.name}", obj.name))
+    affs = set(affordance_names(scene))
+    for obj, names in state.has.items():
+        if obj in objects:
+            facts.update((f"has_{a}", obj) for a in names if a in affs)
+    if state.held is not None:
+        facts.update({("gripped", state.held), ("is_robot_carrying",)})
+        if state.held_loc is not None:
+            facts.add(("held_at", state.held, state.held_loc))
+    for a, b in sorted(set(state.disabled) | set(extra_disable)):
+        if a in objects and b in objects:
+            facts.add(("man_disable", a, b))
+    return ["(" + " ".join(f) + ")" for f in sorted(facts)]
+
+
+def problem_pddl(scene: Scene, state: SymbolicState | None = None,
+                 extra_disable: Iterable[tuple[str, str]] = ()) -> str:
+    """The problem: objects, initial state (from ``state`` or the scene), goal, minimise total-cost."""
+    objects = planning_objects(scene)
+    locs = [loc_name(k) for k in range(1, location_count(scene) + 1)]
+    goal = [parse_goal(text).pddl() for text in scene.task.goal]
+    lines = [
+        f"(define (problem {_symbol(scene.name)})",
+        f"  (:domain {DOMAIN_NAME})",
+        "  (:objects",
+    ]
+    if objects:
+        lines.append(f"    {' '.join(objects)} - obj")
+    lines += [
+        f"    {' '.join(locs)} - loc",
+        "  )",
+        "  (:init",
+        "    (= (total-cost) 0)",
+        *(f"    {f}" for f in problem_facts(scene, state, extra_disable)),
+        "  )",
+        "  (:goal (and",
+        *(f"    {g}" for g in goal),
+        "  ))",
+        "  (:metric minimize (total-cost))",
+        ")",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _symbol(name: str) -> str:
+    """A PDDL-safe problem name from a free-form scene name."""
+    cleaned = "".join(c if c.isalnum() or c in "-_" else "-" for c in name.lower()).strip("-_")
+    return cleaned if cleaned and cleaned[0].isalpha() else f"scene-{cleaned or 'unnamed'}"

@@ -1,0 +1,183 @@
+"""Fast Downward, kept warm: the translator runs in this process, the search binary per call.
+
+The stock driver (``fast-downward.py``) starts a Python interpreter for the
+translator and writes files on every call; for the small problems of a
+feasibility loop that start-up dominates. Here the translator package is
+imported once and called on the PDDL text, and only the C++ search runs as a
+subprocess, reading the SAS task on stdin in a private temporary directory.
+``solve_cold_cli`` runs the stock driver, as the benchmark's baseline.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+SEARCH = "astar(lmcut())"
+"""Optimal search: A* with the admissible LM-cut heuristic."""
+
+SEARCH_UNSOLVABLE_CODES = {11, 12}
+"""Search exit codes meaning the task has no plan (unsolvable / exhausted)."""
+
+
+class SolverError(RuntimeError):
+    """Fast Downward failed for a reason other than "no plan" (bad PDDL, crash, missing binary)."""
+
+
+@dataclass
+class SolveResult:
+    """status "solved" or "infeasible"; plan steps in lower case ("grip ladle loc1"); cost in units."""
+
+    status: Literal["solved", "infeasible"]
+    cost: int = 0
+    plan: list[str] = field(default_factory=list)
+    reason: str = ""
+
+
+def downward_root() -> Path:
+    """The directory of the Fast Downward distribution shipped by up-fast-downward."""
+    import up_fast_downward
+
+    return Path(up_fast_downward.__file__).resolve().parent / "downward"
+
+
+def search_binary() -> Path:
+    """The search component's executable."""
+    path = downward_root() / "builds" / "release" / "bin" / "downward"
+    if not path.is_file():
+        raise SolverError(f"Fast Downward search binary not found at {path}")
+    return path
+
+
+class WarmSolver:
+    """Translator imported once; one lock because the translator keeps module-level state."""
+
+    def __init__(self, search: str = SEARCH, timeout_s: float = 60.0) -> None:
+        self.search = search
+        self.timeout_s = timeout_s
+        self._binary = str(search_binary())
+        self._lock = threading.Lock()
+        from fast_downward.translate import main as translate_main  # the warm part
+        from fast_downward.translate import normalize, options, pddl_parser
+        from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
+
+        self._translate_main = translate_main
+        self._normalize = normalize
+        self._options = options
+        self._parse_error = pddl_parser.ParseError
+        self._lisp = lisp_parser
+        self._parsing = parsing_functions
+
+    def translate(self, domain_text: str, problem_text: str) -> tuple[str, str]:
+        """PDDL text -> (SAS text, translator log). Raises SolverError on bad PDDL."""
+        with self._lock:
+            # The translator reads its options from a module global; set them fresh for every call.
+            self._options.set_options(["domain.pddl", "problem.pddl"])
+            log = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(log):
+                    domain = self._lisp.parse_nested_list(io.StringIO(domain_text))
+                    problem = self._lisp.parse_nested_list(io.StringIO(problem_text))
+                    task = self._parsing.parse_task(domain, problem)
+                    self._normalize.normalize(task)
+                    sas_task = self._translate_main.pddl_to_sas(task)
+                    out = io.StringIO()
+                    sas_task.output(out)
+            except self._parse_error as exc:
+                raise SolverError(f"invalid PDDL: {exc}") from None
+            except SystemExit as exc:  # the translator exits on some input errors
+                raise SolverError(f"invalid PDDL: {log.getvalue().strip().splitlines()[-1:]} {exc}") from None
+            return out.getvalue(), log.getvalue()
+
+    def solve(self, domain_text: str, problem_text: str) -> SolveResult:
+        """Translate in-process, search in a subprocess, return the optimal plan or infeasible."""
+        sas, log = self.translate(domain_text, problem_text)
+        unsolvable = re.search(r"^(.*)! Generating unsolvable task", log, re.M)
+        if unsolvable:
+            return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
+        return self.search_sas(sas)
+
+    def search_sas(self, sas: str) -> SolveResult:
+        """Run the search binary on a SAS task and read its plan file."""
+        with tempfile.TemporaryDirectory(prefix="tamp-fd-") as tmp:
+            plan_file = os.path.join(tmp, "sas_plan")
+            try:
+                proc = subprocess.run(
+                    [self._binary, "--search", self.search, "--internal-plan-file", plan_file],
+                    input=sas,
+                    capture_output=True,
+                    text=True,
+                    cwd=tmp,
+                    timeout=self.timeout_s,
+                    check=False,
+                )
+            except subprocess.TimeoutExpired:
+                return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
+            if proc.returncode in SEARCH_UNSOLVABLE_CODES:
+                return SolveResult("infeasible", reason="search exhausted: goal unreachable")
+            if proc.returncode != 0:
+                tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+                raise SolverError(f"search failed with exit code {proc.returncode}: {' | '.join(tail)}")
+            return parse_plan_file(plan_file)
+
+
+def parse_plan_file(path: str | Path) -> SolveResult:
+    """Read a Fast Downward plan file: "(action a b)" lines and "; cost = N (unit cost)"."""
+    steps: list[str] = []
+    cost = 0
+    for line in Path(path).read_text().splitlines():
+        line = line.strip()
+        if line.startswith("("):
+            steps.append(" ".join(line.strip("()").split()).lower())
+        elif line.startswith(";"):
+            match = re.search(r"cost = (\d+)", line)
+            if match:
+                cost = int(match.group(1))
+    return SolveResult("solved", cost=cost, plan=steps)
+
+
+_DEFAULT: WarmSolver | None = None
+_DEFAULT_LOCK = threading.Lock()
+
+
+def default_solver() -> WarmSolver:
+    """The process-wide warm solver (created on first use)."""
+    global _DEFAULT
+    with _DEFAULT_LOCK:
+        if _DEFAULT is None:
+            _DEFAULT = WarmSolver()
+        return _DEFAULT
+
+
+def solve(domain_text: str, problem_text: str) -> SolveResult:
+    """Optimal plan for PDDL text with the warm solver; infeasible is a result, not an exception."""
+    return default_solver().solve(domain_text, problem_text)
+
+
+def solve_cold_cli(domain_path: str | Path, problem_path: str | Path, search: str = SEARCH,
+                   timeout_s: float = 120.0) -> SolveResult:
+    """The stock driver as a subprocess on files (translator + search, cold start every time)."""
+    driver = downward_root() / "fast-downward.py"
+    with tempfile.TemporaryDirectory(prefix="tamp-fd-cold-") as tmp:
+        plan_file = os.path.join(tmp, "sas_plan")
+        proc = subprocess.run(
+            [sys.executable, str(driver), "--plan-file", plan_file, "--sas-file",
+             os.path.join(tmp, "output.sas"), str(Path(domain_path).resolve()),
+             str(Path(problem_path).resolve()), "--search", search],
+            capture_output=True, text=True, cwd=tmp, timeout=timeout_s, check=False,
+        )
+        if proc.returncode in {10, *SEARCH_UNSOLVABLE_CODES}:
+            return SolveResult("infeasible", reason="goal unreachable")
+        if proc.returncode != 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            raise SolverError(f"fast-downward.py failed with exit code {proc.returncode}: {' | '.join(tail)}")
+        return parse_plan_file(plan_file)
