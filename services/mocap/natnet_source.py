@@ -1,0 +1,202 @@
+"""The real OptiTrack source: Motive's NatNet stream through the third-party ``natnet`` client.
+
+natnet 0.3.0 (python-natnet-client) decodes NatNet 2.x-4.x frames and model
+definitions. Its receive threads die on the first packet they cannot parse, so
+this source drives it synchronously (``update_sync`` after ``select`` says a
+socket is readable) and counts a packet that fails to parse as truncated
+instead of losing the stream. NatNet frames name bodies only by id; names come
+from the model definitions, then ``--map BODY=OBJECT`` renames them to scene
+objects (unmapped names pass through unchanged).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import select
+import struct
+import threading
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import natnet
+
+from services.bus import messages as m
+from services.mocap import natnet_protocol as proto
+from services.mocap.frame_filter import NO_MODEL_DEFINITION, TRUNCATED_PACKET, DropCounts
+from services.mocap.frames import Frame
+
+log = logging.getLogger(__name__)
+
+PARSE_ERRORS = (struct.error, natnet.NatNetError, UnicodeDecodeError, ValueError, TypeError, IndexError,
+                AssertionError)
+"""What natnet raises on a packet it cannot parse (a short buffer is a struct.error)."""
+
+RESTART_JUMP_S = 1.0
+"""A Motive timestamp this far backwards means Motive restarted: re-anchor rather than drop forever."""
+
+
+MODELDEF_RETRY_NS = 500_000_000
+"""How often to ask again for model definitions while frames name unknown ids."""
+
+
+class MappingError(ValueError):
+    """A --map item or mapping file is wrong; the message says which and why."""
+
+
+def parse_map_items(items: Iterable[str]) -> dict[str, str]:
+    """{"Ladle_RB": "ladle"} from ["Ladle_RB=ladle"]."""
+    mapping = {}
+    for item in items:
+        body, sep, obj = item.partition("=")
+        if not sep or not body.strip() or not obj.strip():
+            raise MappingError(f"--map {item!r}: expected BODY=OBJECT")
+        mapping[body.strip()] = obj.strip()
+    return mapping
+
+
+def load_map_file(path: str | Path) -> dict[str, str]:
+    """A JSON mapping file: {"map": {"BODY": "OBJECT", ...}} or the bare object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise MappingError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except json.JSONDecodeError as exc:
+        raise MappingError(f"{path}: not JSON: {exc}") from None
+    if isinstance(data, dict) and isinstance(data.get("map"), dict):
+        data = data["map"]
+    if not isinstance(data, dict) or not all(isinstance(k, str) and isinstance(v, str)
+                                             for k, v in data.items()):
+        raise MappingError(f"{path}: $.map: expected an object of BODY: OBJECT strings")
+    return dict(data)
+
+
+@dataclass
+class NatNetOptions:
+    """Where Motive is and how it streams. mapping: Motive body name -> scene object name."""
+
+    server: str = "127.0.0.1"
+    local: str = "127.0.0.1"
+    multicast: bool = False
+    multicast_group: str = proto.DEFAULT_MULTICAST_GROUP
+    command_port: int = proto.DEFAULT_COMMAND_PORT
+    data_port: int = proto.DEFAULT_DATA_PORT
+    mapping: dict[str, str] = field(default_factory=dict)
+    connect_timeout_s: float = 2.0
+
+
+class NatNetDecoder:
+    """Turns natnet's decoded frames into named :class:`Frame` objects (pure: no sockets, no clock)."""
+
+    def __init__(self, mapping: dict[str, str] | None = None, drops: DropCounts | None = None) -> None:
+        self.mapping = dict(mapping or {})
+        self.drops = drops or DropCounts()
+        self.names: dict[int, str] = {}
+        self._anchor: tuple[float, int] | None = None
+        self._last_ts: float | None = None
+
+    def on_descriptions(self, desc: natnet.DataDescriptions) -> None:
+        """Learn the id -> name table from Motive's model definitions."""
+        self.names = {rb.id_num: self.mapping.get(rb.name, rb.name) for rb in desc.rigid_bodies if rb.name}
+
+    def stamp_ns(self, timestamp_s: float, host_now_ns: int) -> int:
+        """The time base stamp of a Motive timestamp: host time at the first frame plus Motive's elapsed."""
+        restarted = self._last_ts is not None and timestamp_s < self._last_ts - RESTART_JUMP_S
+        if self._anchor is None or restarted:
+            self._anchor = (timestamp_s, host_now_ns)
+        self._last_ts = timestamp_s
+        ts0, host0 = self._anchor
+        return host0 + round((timestamp_s - ts0) * 1e9)
+
+    def frame(self, data: natnet.DataFrame, host_now_ns: int) -> tuple[Frame | None, bool]:
+        """(the frame, whether model definitions must be requested again)."""
+        if not self.names:
+            self.drops.count(NO_MODEL_DEFINITION)
+            return None, True
+        stale = False
+        bodies = []
+        for rb in data.rigid_bodies or ():
+            name = self.names.get(rb.id_num)
+            if name is None:  # a body added in Motive after our model definitions
+                self.drops.count(NO_MODEL_DEFINITION)
+                stale = True
+                continue
+            bodies.append(m.RigidBody(
+                name=name, id=rb.id_num,
+                pose=m.Pose(position=tuple(float(v) for v in rb.pos),  # type: ignore[arg-type]
+                            orientation=tuple(float(v) for v in rb.rot)),  # type: ignore[arg-type]
+                tracked=bool(rb.tracking_valid) if rb.tracking_valid is not None else True,
+                error_m=float(rb.marker_error or 0.0)))
+        stale = stale or bool(data.suffix.tracked_models_changed)
+        stamp = self.stamp_ns(float(data.suffix.timestamp), host_now_ns)
+        return Frame(stamp_ns=stamp, number=data.prefix.frame_number, bodies=bodies), stale
+
+
+class NatNetSource:
+    """Receives Motive's stream until stopped, reconnecting when the server goes away."""
+
+    def __init__(self, options: NatNetOptions, drops: DropCounts | None = None) -> None:
+        self.options = options
+        self.drops = drops or DropCounts()
+        self.decoder = NatNetDecoder(options.mapping, self.drops)
+        self.connected = threading.Event()
+
+    def _client(self) -> natnet.NatNetClient:
+        o = self.options
+        return natnet.NatNetClient(server_ip_address=o.server, local_ip_address=o.local,
+                                   multicast_address=o.multicast_group, command_port=o.command_port,
+                                   data_port=o.data_port, use_multicast=o.multicast)
+
+    def run(self, on_frame: Callable[[Frame], None], stop: threading.Event,
+            now_ns: Callable[[], int]) -> None:
+        """Call ``on_frame`` for every decoded frame until ``stop`` is set."""
+        while not stop.is_set():
+            client = self._client()
+            pending: list[natnet.DataFrame] = []
+            client.on_data_frame_received_event.handlers.append(pending.append)
+            client.on_data_description_received_event.handlers.append(self.decoder.on_descriptions)
+            try:
+                client.connect(timeout=self.options.connect_timeout_s)
+            except (TimeoutError, natnet.NatNetError, OSError) as exc:
+                log.warning("natnet: no server at %s:%d (%s); retrying", self.options.server,
+                            self.options.command_port, exc or "timeout")
+                client.shutdown()
+                stop.wait(1.0)
+                continue
+            self.connected.set()
+            try:
+                client.request_modeldef()
+                self._receive(client, pending, on_frame, stop, now_ns)
+            finally:
+                self.connected.clear()
+                client.shutdown()
+
+    def _receive(self, client: natnet.NatNetClient, pending: list, on_frame: Callable[[Frame], None],
+                 stop: threading.Event, now_ns: Callable[[], int]) -> None:
+        # natnet keeps its sockets private; select on them so an idle stream costs no CPU
+        sockets = [s for s in (getattr(client, "_NatNetClient__data_socket", None),
+                               getattr(client, "_NatNetClient__command_socket", None)) if s is not None]
+        last_request_ns = now_ns()
+        while not stop.is_set():
+            if sockets:
+                select.select(sockets, [], [], 0.1)
+            else:
+                stop.wait(0.002)
+            try:
+                client.update_sync()
+            except PARSE_ERRORS as exc:
+                self.drops.count(TRUNCATED_PACKET)
+                log.debug("natnet: dropped a packet it could not parse: %s", exc)
+            frames, pending[:] = list(pending), []
+            for data in frames:
+                host_ns = now_ns()
+                frame, stale = self.decoder.frame(data, host_ns)
+                if stale and host_ns - last_request_ns >= MODELDEF_RETRY_NS:
+                    client.request_modeldef()
+                    last_request_ns = host_ns
+                if frame is not None:
+                    try:
+                        on_frame(frame)
+                    except Exception:  # our consumer's bug must not end the stream
+                        log.exception("natnet: frame handler failed")
