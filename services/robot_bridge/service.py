@@ -1,0 +1,242 @@
+"""The bridge service: commands in, safety check, backend; a loop ticks the robot and publishes its state.
+
+A thin shell: every decision is made by safety.check_command or the backend. The
+loop owns simulated time (a ManualClock the Bus stamps every message with) and
+publishes tamp/sim/clock, tamp/robot/state and tamp/sim/truth every tick; feedback goes
+to tamp/robot/feedback as commands are accepted, refused and end. A watchdog stops the
+robot when the service that sent the running command loses its liveliness token.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+
+from services.bus import messages as m
+from services.bus.clock import ManualClock, WallClock
+from services.bus.service import run_service
+from services.robot_bridge.backend import BACKENDS, BackendOptions, BackendUnavailable, RobotBackend
+from services.robot_bridge.events import EventError, ScheduledEvent, check_event_objects, due, parse_event
+from services.robot_bridge.pacing import Pacer
+from services.robot_bridge.safety import CommandContext, check_command
+from services.scene.load import SceneError, load_scene, scene_from_dict
+from services.scene.model import Scene, SimFaults
+
+SERVICE = "bridge"
+
+
+class BridgeService:
+    """The bridge's logic between the bus and a backend (driven by a Bus or a FakeBus)."""
+
+    def __init__(self, bus: Any, backend: RobotBackend, *, clock: ManualClock | None,
+                 events: list[ScheduledEvent] | None = None, speed: float = 1.0) -> None:
+        self.bus = bus
+        self.backend = backend
+        self.clock = clock
+        self.events = sorted(events or [], key=lambda e: e.at_ns)
+        self.speed = speed
+        self._lock = threading.RLock()
+        self._senders: dict[str, str] = {}
+
+    def now_ns(self) -> int:
+        return self.clock.now_ns() if self.clock is not None else self.bus.clock.now_ns()
+
+    # -- inputs ---------------------------------------------------------------
+
+    def on_command(self, cmd: m.RobotCommand) -> None:
+        """Check a command; refuse it with the reason, or accept and start it."""
+        with self._lock:
+            reason = check_command(cmd, self._context())
+            if reason:
+                self._feedback(cmd.command_id, "refused", reason)
+                self.bus.log("warning", f"refused {cmd.kind} {cmd.command_id}: {reason}")
+                return
+            self._feedback(cmd.command_id, "accepted")
+            self._senders[cmd.command_id] = cmd.header.sender
+            self.backend.execute(cmd)
+            self._publish_outcomes()
+
+    def on_service_lost(self, service: str) -> None:
+        """Watchdog: the commander of the running command died, so stop the robot now."""
+        with self._lock:
+            running = self.backend.command_id
+            if running is None or self._senders.get(running) != service:
+                return
+            reason = (f"watchdog: {service} (sender of {running}) lost its liveliness token "
+                      f"{m.health_key(service)}")
+            self.backend.stop(reason)
+            self.bus.log("warning", reason)
+            self._publish_outcomes()
+
+    # -- the loop ---------------------------------------------------------------
+
+    def tick(self, dt_s: float) -> None:
+        """Advance time and the robot by one tick and publish what changed."""
+        with self._lock:
+            if self.clock is not None:
+                self.clock.ns += round(dt_s * 1e9)
+            now_ns = self.now_ns()
+            apply_event = getattr(self.backend, "apply_event", None)
+            for event in due(self.events, now_ns):
+                if apply_event is not None:
+                    self.bus.log("info", apply_event(event))
+            self.backend.step(dt_s)
+            if self.backend.simulated:
+                self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
+            status = self.backend.state()
+            self.bus.publish(m.ROBOT_STATE, m.RobotState(
+                base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
+                moving=status.moving, command_id=status.command_id))
+            truth = getattr(self.backend, "truth", None)
+            if truth is not None:
+                robot, bodies = truth()
+                self.bus.publish(m.SIM_TRUTH, m.SimTruth(robot=robot, bodies=bodies))
+            self._publish_outcomes()
+
+    def run(self, stop: threading.Event, rate_hz: float) -> None:
+        """Tick at rate_hz of the time base until stopped, paced against the wall clock."""
+        dt_s = 1.0 / rate_hz
+        pacer = Pacer(self.speed if self.backend.simulated else 1.0, time.monotonic())
+        while not stop.is_set():
+            try:
+                self.tick(dt_s)
+            except zenoh.ZError:
+                return  # the session closed under us: we are shutting down
+            wait = pacer.wait_s(dt_s, self.backend.busy, time.monotonic())
+            if wait > 0.0:
+                stop.wait(wait)
+
+    # -- helpers ------------------------------------------------------------------
+
+    def _context(self) -> CommandContext:
+        context = getattr(self.backend, "context", None)
+        if context is not None:
+            return context(self.now_ns())
+        status = self.backend.state()
+        return CommandContext(now_ns=self.now_ns(), base=status.base,
+                              running_command_id=self.backend.command_id, held=status.held)
+
+    def _feedback(self, command_id: str, status: str, reason: str = "") -> None:
+        self.bus.publish(m.ROBOT_FEEDBACK,
+                         m.RobotFeedback(command_id=command_id, status=status, reason=reason))
+
+    def _publish_outcomes(self) -> None:
+        for outcome in self.backend.outcomes():
+            self._senders.pop(outcome.command_id, None)
+            self._feedback(outcome.command_id, outcome.status, outcome.reason)
+            level = "info" if outcome.status == "succeeded" else "warning"
+            self.bus.log(level, f"command {outcome.command_id} {outcome.status}"
+                         + (f": {outcome.reason}" if outcome.reason else ""))
+
+
+# -- the process ------------------------------------------------------------------
+
+
+class BridgeSetupError(ValueError):
+    """A flag or file the bridge was started with is wrong (one line for the user)."""
+
+
+def load_faults(path: str) -> SimFaults:
+    """A SimFaults JSON file (the same fields as a scene's ``sim`` section)."""
+    try:
+        return msgspec.json.decode(Path(path).read_bytes(), type=SimFaults)
+    except OSError as exc:
+        raise BridgeSetupError(f"--faults {path}: cannot read file: {exc.strerror or exc}") from None
+    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+        raise BridgeSetupError(f"--faults {path}: {exc}") from None
+
+
+def prepare(args: argparse.Namespace) -> tuple[Scene | None, SimFaults | None, list[ScheduledEvent]]:
+    """Scene, faults and events from the flags, or BridgeSetupError naming the bad one."""
+    if args.rate <= 0.0:
+        raise BridgeSetupError(f"--rate {args.rate}: must be > 0 Hz")
+    if args.speed < 0.0:
+        raise BridgeSetupError(f"--speed {args.speed}: must be >= 0 (0: as fast as possible)")
+    try:
+        events = [parse_event(text) for text in args.event]
+    except EventError as exc:
+        raise BridgeSetupError(str(exc)) from None
+    if events and args.backend != "sim":
+        raise BridgeSetupError("--event needs --backend sim (events change the simulated world)")
+    scene = None
+    if args.scene:
+        try:
+            scene = load_scene(args.scene)
+        except SceneError as exc:
+            raise BridgeSetupError(str(exc)) from None
+    if events:
+        if scene is None:
+            raise BridgeSetupError("--event needs --scene (events name the scene's objects)")
+        try:
+            check_event_objects(events, {o.name for o in scene.objects})
+        except EventError as exc:
+            raise BridgeSetupError(str(exc)) from None
+    faults = load_faults(args.faults) if args.faults else None
+    return scene, faults, events
+
+
+def run_bridge(args: argparse.Namespace) -> int:
+    """`tamp bridge`: exit 2 on bad flags or files, 1 if the backend cannot start, else run until stopped."""
+    try:
+        scene, faults, events = prepare(args)
+    except BridgeSetupError as exc:
+        print(f"tamp bridge: {exc}", file=sys.stderr)
+        return 2
+    opts = BackendOptions(scene=scene, faults=faults or (scene.sim if scene else SimFaults()))
+    try:
+        backend = BACKENDS[args.backend](opts)
+        backend.start()
+    except BackendUnavailable as exc:
+        print(f"tamp bridge: {exc}", file=sys.stderr)
+        return 1
+    clock = ManualClock() if backend.simulated else None
+    holder: dict[str, Any] = {}
+
+    def setup(bus: Any, stop: threading.Event) -> None:
+        service = BridgeService(bus, backend, clock=clock, events=events, speed=args.speed)
+        bus.subscribe(m.ROBOT_COMMAND, service.on_command)
+        if scene is None and backend.simulated:
+            bus.subscribe(m.SCENE, lambda msg: _adopt_scene(service, msg, faults))
+
+        def on_liveliness(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                service.on_service_lost(str(sample.key_expr).rsplit("/", 1)[-1])
+
+        holder["watchdog"] = bus.session.liveliness().declare_subscriber(
+            f"{m.HEALTH_PREFIX}/*", on_liveliness)
+        thread = threading.Thread(target=service.run, args=(stop, args.rate), name="bridge-loop", daemon=True)
+        holder["thread"] = thread
+        thread.start()
+
+    try:
+        return run_service(SERVICE, args, setup, clock=clock if clock is not None else WallClock(),
+                           follow_sim_clock=False)
+    finally:
+        thread = holder.get("thread")
+        if thread is not None:
+            thread.join(timeout=2.0)
+        backend.close()
+
+
+def _adopt_scene(service: BridgeService, msg: m.SceneMsg, faults: SimFaults | None) -> None:
+    """Without --scene the simulator takes the scene the episode publishes (while idle)."""
+    from services.robot_bridge.sim_backend import SimStretch
+
+    with service._lock:
+        current = getattr(service.backend, "scene", None)
+        if service.backend.busy or (current is not None and current.name == msg.scene.get("name")):
+            return
+        try:
+            scene = scene_from_dict(msg.scene, source=f"{m.SCENE.key} ({msg.episode_id})")
+        except SceneError as exc:
+            service.bus.log("error", f"ignored scene: {exc}")
+            return
+        service.backend = SimStretch(scene, faults if faults is not None else scene.sim)
+        service.bus.log("info", f"simulating scene {scene.name} from {m.SCENE.key}")

@@ -1,0 +1,256 @@
+"""The simulated Stretch: base, lift, arm and gripper controllers acting on a world of scene objects.
+
+A command becomes a generator of control ticks (see base_controller): ``step``
+advances it by one tick, so the whole simulation is a deterministic function of
+the scene, the fault seed, the commands and the tick length.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Generator
+
+import numpy as np
+
+from services.bus import messages as m
+from services.robot_bridge import stretch_model as sm
+from services.robot_bridge.arm_controller import ArmJoints, follow_arm_waypoints, move_joint
+from services.robot_bridge.backend import Outcome, RobotStatus
+from services.robot_bridge.base_controller import (
+    HEADING_THRESHOLD_RAD,
+    POSITION_THRESHOLD_M,
+    DiffDrive,
+    DriveLimits,
+    follow_waypoints,
+)
+from services.robot_bridge.events import ScheduledEvent
+from services.robot_bridge.faults import FaultModel
+from services.robot_bridge.geometry import Frame, frame_pose, yaw_matrix
+from services.robot_bridge.safety import CommandContext
+from services.robot_bridge.world import SimWorld
+from services.scene.model import Scene, SimFaults
+
+GRASP_TOLERANCE_M = 0.03
+"""The gripper point must be this close to the object's grasp point for a grip to hold."""
+
+Job = Generator[None, None, tuple[str, str]]
+Ticks = Generator[None, None, str | None]
+
+
+class SimStretch:
+    """A kinematic Stretch in a simulated world (the default backend)."""
+
+    simulated = True
+
+    def __init__(self, scene: Scene | None, faults: SimFaults | None = None) -> None:
+        self.scene = scene
+        self.world = SimWorld(scene) if scene is not None else None
+        faults = faults if faults is not None else (scene.sim if scene is not None else SimFaults())
+        start = scene.robot.pose if scene is not None else None
+        self.drive = DiffDrive(start.x if start else 0.0, start.y if start else 0.0,
+                               start.theta if start else 0.0,
+                               FaultModel(faults, POSITION_THRESHOLD_M, HEADING_THRESHOLD_RAD))
+        self.joints = ArmJoints.stretch()
+        self._dt = [0.02]
+        self._job: Job | None = None
+        self._command: m.RobotCommand | None = None
+        self._outcomes: list[Outcome] = []
+        self._grip_fails: set[str] = set()
+
+    # -- the backend interface -------------------------------------------------
+
+    @property
+    def busy(self) -> bool:
+        return self._job is not None
+
+    @property
+    def command_id(self) -> str | None:
+        return self._command.command_id if self._command is not None else None
+
+    def start(self) -> None:
+        """Nothing to connect to."""
+
+    def close(self) -> None:
+        self.stop("bridge shutting down")
+
+    def execute(self, command: m.RobotCommand) -> None:
+        """Start a checked command (a stop ends the running one at once)."""
+        if command.kind == "stop":
+            self.stop(f"stop command {command.command_id}")
+            self._outcomes.append(Outcome(command.command_id, "succeeded"))
+            return
+        speeds = command.speeds
+        self.drive.limits = DriveLimits(speed_m_s=speeds.get("base_m_s", sm.BASE_MAX_SPEED_M_S),
+                                        rate_rad_s=speeds.get("base_rad_s", sm.BASE_MAX_RATE_RAD_S))
+        self._command = command
+        self._job = self._run(command)
+
+    def step(self, dt_s: float) -> None:
+        """One control tick: advance the running command, carry the held object."""
+        self._dt[0] = dt_s
+        if self._job is not None:
+            try:
+                next(self._job)
+            except StopIteration as done:
+                status, reason = done.value
+                self._finish(status, reason)
+        self._carry()
+
+    def stop(self, reason: str) -> None:
+        """Halt every joint now; the running command ends as stopped."""
+        self.drive.halt()
+        self.joints.halt()
+        if self._job is not None:
+            self._job.close()
+            self._finish("stopped", reason)
+
+    def state(self) -> RobotStatus:
+        grasp = self.world.grasp if self.world is not None else None
+        return RobotStatus(
+            base=self.drive.pose,
+            arm=m.ArmState(lift_m=self.joints.lift.position_m, extension_m=self.joints.arm.position_m,
+                           gripper_m=self.joints.gripper.position_m),
+            held=grasp.name if grasp else None, held_loc=grasp.loc if grasp else None,
+            moving=self.busy or self.drive.moving or self.joints.moving,
+            command_id=self.command_id or "")
+
+    def outcomes(self) -> list[Outcome]:
+        done, self._outcomes = self._outcomes, []
+        return done
+
+    # -- what the bridge needs beyond the interface ----------------------------
+
+    def context(self, now_ns: int) -> CommandContext:
+        """What the safety check needs to know about the robot and the world now."""
+        objects: dict[str, int] = {}
+        widths: dict[str, float] = {}
+        if self.world is not None:
+            for name, body in self.world.bodies.items():
+                if body.present:
+                    objects[name] = len(body.spec.affordances)
+                    widths[name] = body.spec.properties.width
+        state = self.state()
+        return CommandContext(now_ns=now_ns, base=state.base, running_command_id=self.command_id,
+                              held=state.held, objects=objects, object_widths_m=widths,
+                              boundary=list(self.scene.environment.boundary) if self.scene else None)
+
+    def truth(self) -> tuple[m.Pose, list[m.TruthBody]]:
+        """Ground truth: the robot's 3-D pose and every body."""
+        pose = self.drive.pose
+        robot = frame_pose(Frame(yaw_matrix(pose.theta), np.array([pose.x, pose.y, 0.0])))
+        return robot, self.world.truth_bodies() if self.world is not None else []
+
+    def gripper_frame(self) -> Frame:
+        """The gripper point, turned with the base."""
+        pose = self.drive.pose
+        point = sm.gripper_position(pose, self.joints.lift.position_m, self.joints.arm.position_m)
+        return Frame(yaw_matrix(pose.theta), np.asarray(point, dtype=float))
+
+    def apply_event(self, event: ScheduledEvent) -> str:
+        """Apply an injected world event; returns the line to log."""
+        text = event.describe()
+        if self.world is None or event.object not in self.world.bodies:
+            return f"{text}: ignored, no such object"
+        body = self.world.bodies[event.object]
+        if event.kind == "move" and event.position is not None:
+            if self.world.forget_grasp_of(event.object):
+                text += " (taken out of the gripper)"
+            body.frame = Frame(body.frame.R, np.asarray(event.position, dtype=float))
+        elif event.kind == "remove":
+            body.present = False
+            if self.world.forget_grasp_of(event.object):
+                text += " (it was in the gripper)"
+        elif event.kind == "spill":
+            lost = sorted(body.has)
+            body.has.clear()
+            text += f" (lost {', '.join(lost) or 'nothing'})"
+        elif event.kind == "grip_fail":
+            self._grip_fails.add(event.object)
+        return text
+
+    # -- command execution -------------------------------------------------------
+
+    def _finish(self, status: str, reason: str) -> None:
+        assert self._command is not None
+        self._outcomes.append(Outcome(self._command.command_id, status, reason))
+        self._job = None
+        self._command = None
+        self.drive.limits = DriveLimits()
+
+    def _carry(self) -> None:
+        if self.world is not None:
+            self.world.follow(self.gripper_frame())
+
+    def _run(self, cmd: m.RobotCommand) -> Job:
+        """pre_arm, base, then arm and gripper in the order the trajectory asks."""
+        traj, dt, speeds = cmd.trajectory, self._dt, cmd.speeds
+        reason = yield from follow_arm_waypoints(self.joints, traj.pre_arm, dt, speeds)
+        if reason:
+            return "failed", f"pre_arm: {reason}"
+        reason = yield from follow_waypoints(self.drive, traj.base, dt)
+        if reason:
+            return "failed", reason
+        phases = [self._arm_phase(cmd), self._gripper_phase(cmd)]
+        if traj.gripper_first:
+            phases.reverse()
+        for phase in phases:
+            reason = yield from phase
+            if reason:
+                return "failed", reason
+        return "succeeded", ""
+
+    def _arm_phase(self, cmd: m.RobotCommand) -> Ticks:
+        reason = yield from follow_arm_waypoints(self.joints, cmd.trajectory.arm, self._dt, cmd.speeds)
+        if reason:
+            return reason
+        if cmd.effect:
+            self._carry()
+            if self.world is None:
+                return "no scene loaded, so no affordance effects"
+            return self.world.apply_effect(cmd.effect)
+        return None
+
+    def _gripper_phase(self, cmd: m.RobotCommand) -> Ticks:
+        cap = cmd.speeds.get("gripper_m_s")
+        if cmd.kind == "grip":
+            return (yield from self._grip(cmd))
+        if cmd.kind == "ungrip":
+            target = cmd.trajectory.gripper_m if cmd.trajectory.gripper_m is not None else sm.GRIPPER_MAX_M
+            reason = yield from move_joint(self.joints.gripper, target, self._dt, cap)
+            if self.world is not None:
+                self.world.release()
+            return reason
+        if cmd.trajectory.gripper_m is not None:
+            return (yield from move_joint(self.joints.gripper, cmd.trajectory.gripper_m, self._dt, cap))
+        return None
+
+    def _grip(self, cmd: m.RobotCommand) -> Ticks:
+        """Close on the object if the gripper is at its grasp point; the object is held from then on."""
+        world, name = self.world, cmd.object
+        if world is None or not world.present(name):
+            return f"grip {name}: it is no longer there"
+        if name in self._grip_fails:
+            self._grip_fails.discard(name)
+            return f"grip {name}: the object slipped out of the gripper (injected grip_fail)"
+        loc = cmd.grasp_loc or 1
+        gripper = self.gripper_frame().t
+        grasp = world.grasp_point(name, loc)
+        distance = float(np.linalg.norm(gripper - grasp))
+        if not distance <= GRASP_TOLERANCE_M:
+            return (f"grip {name}: gripper at ({gripper[0]:.3f}, {gripper[1]:.3f}, {gripper[2]:.3f}) is "
+                    f"{distance:.3f} m from grasp point loc{loc} ({grasp[0]:.3f}, {grasp[1]:.3f}, "
+                    f"{grasp[2]:.3f}); tolerance {GRASP_TOLERANCE_M} m")
+        width = world.bodies[name].spec.properties.width
+        if self.joints.gripper.position_m + 1e-9 < width:
+            return (f"grip {name}: the gripper is open {self.joints.gripper.position_m:.3f} m, "
+                    f"narrower than the object ({width:.3f} m)")
+        reason = yield from move_joint(self.joints.gripper, width, self._dt, cmd.speeds.get("gripper_m_s"))
+        if reason:
+            return f"grip {name}: {reason}"
+        world.attach(name, loc, self.gripper_frame())
+        return None
+
+
+def heading_of(frame: Frame) -> float:
+    """Yaw of a frame (for tests and logs)."""
+    return math.atan2(frame.R[1, 0], frame.R[0, 0])
