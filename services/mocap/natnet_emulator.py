@@ -25,8 +25,8 @@ from pathlib import Path
 
 import msgspec
 
-from services.bus import messages as m
 from services.mocap import natnet_protocol as proto
+from services.mocap.frames import Frame
 
 log = logging.getLogger(__name__)
 
@@ -102,20 +102,20 @@ def load_pose_script(path: str | Path) -> PoseScript:
     return script_from_struct(script, str(path))
 
 
-def script_from_frames(frames: Iterable[m.MocapFrame]) -> PoseScript:
+def script_from_frames(frames: Iterable[Frame]) -> PoseScript:
     """A script that replays recorded mocap frames (names and ids as recorded)."""
     ids: dict[str, int] = {}
     timed = []
     start_ns = None
     for frame in frames:
-        start_ns = frame.header.stamp_ns if start_ns is None else start_ns
+        start_ns = frame.stamp_ns if start_ns is None else start_ns
         samples = []
         for body in frame.bodies:
             ids.setdefault(body.name, body.id)
             samples.append(proto.BodySample(id=ids[body.name], position=body.pose.position,
                                             orientation=body.pose.orientation, tracked=body.tracked,
                                             error_m=body.error_m))
-        timed.append(((frame.header.stamp_ns - start_ns) / 1e9, samples))
+        timed.append(((frame.stamp_ns - start_ns) / 1e9, samples))
     if not timed:
         raise PoseScriptError("the log has no mocap frames to stream")
     return PoseScript(descriptions=[proto.BodyDescription(name=n, id=i) for n, i in sorted(ids.items())],

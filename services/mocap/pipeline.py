@@ -1,0 +1,103 @@
+"""What the mocap service does with each input, bus-agnostic so a FakeBus can drive it.
+
+frame -> filter -> tamp/mocap/frame (stamped with the frame's own time) -> world
+state estimator -> tamp/world/state and tamp/world/event when something changed;
+every ~1/30 s of frame time, the poses also go to viewers as foxglove
+FrameTransforms. Inputs may arrive on several bus threads, hence the lock.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from services.bus import messages as m
+from services.bus import viz
+from services.mocap.frame_filter import DropCounts, FrameFilter
+from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
+from services.mocap.world_state import Thresholds, Update, WorldStateEstimator
+from services.scene.model import Scene
+
+VIZ_PERIOD_NS = 1_000_000_000 // 30
+
+
+class CountingDrops(DropCounts):
+    """Drop counts that are also added to the bus's counters, so tamp/drops/mocap reports them."""
+
+    def __init__(self, bus: Any) -> None:
+        super().__init__()
+        self._bus_drops = getattr(bus, "drops", None)
+
+    def count(self, reason: str, n: int = 1) -> None:
+        super().count(reason, n)
+        if self._bus_drops is not None:
+            for _ in range(n):
+                self._bus_drops.count(f"mocap/{reason}")
+
+
+class MocapPipeline:
+    """The service's core loop body; ``bus`` is a Bus or FakeBus."""
+
+    def __init__(self, bus: Any, scene: Scene | None = None, thresholds: Thresholds | None = None,
+                 viz_period_ns: int = VIZ_PERIOD_NS, gripper: Any = "default") -> None:
+        self.bus = bus
+        self.thresholds = thresholds or Thresholds()
+        self.viz_period_ns = viz_period_ns
+        self.drops = CountingDrops(bus)
+        self.filter = FrameFilter(None, self.drops)
+        self.estimator: WorldStateEstimator | None = None
+        self.frames_published = 0
+        self._gripper = gripper
+        self._last_viz_ns: int | None = None
+        self._lock = threading.Lock()
+        if scene is not None:
+            self.set_scene(scene)
+
+    def set_scene(self, scene: Scene) -> None:
+        """Start estimating a (new) scene: only its objects and the robot pass the filter."""
+        with self._lock:
+            self.filter.set_known_bodies([o.name for o in scene.objects] + [ROBOT_BODY])
+            if self._gripper == "default":
+                self.estimator = WorldStateEstimator(scene, self.thresholds)
+            else:
+                self.estimator = WorldStateEstimator(scene, self.thresholds, gripper=self._gripper)
+
+    def on_frame(self, frame: Frame) -> None:
+        """A frame from the source."""
+        with self._lock:
+            good = self.filter.accept(frame)
+            if good is None:
+                return
+            self.bus.publish(m.MOCAP_FRAME, good.to_message(), stamp_ns=good.stamp_ns)
+            self.frames_published += 1
+            self._publish_viz(good)
+            if self.estimator is not None:
+                self._publish(self.estimator.on_frame(good))
+
+    def on_contents(self, obs: ContentsObservation) -> None:
+        """A contents observation from the source (sim)."""
+        with self._lock:
+            if self.estimator is not None:
+                self._publish(self.estimator.on_contents(obs))
+
+    def on_robot_state(self, msg: m.RobotState) -> None:
+        """The robot bridge's state (held object, arm)."""
+        with self._lock:
+            if self.estimator is not None:
+                self._publish(self.estimator.on_robot_state(msg))
+
+    def _publish(self, update: Update) -> None:
+        for event in update.events:
+            self.bus.publish(m.WORLD_EVENT, event, stamp_ns=update.stamp_ns)
+        if update.state is not None:
+            self.bus.publish(m.WORLD_STATE, update.state, stamp_ns=update.stamp_ns)
+
+    def _publish_viz(self, frame: Frame) -> None:
+        if self._last_viz_ns is not None and frame.stamp_ns - self._last_viz_ns < self.viz_period_ns:
+            return
+        self._last_viz_ns = frame.stamp_ns
+        poses = [(b.name, b.pose) for b in frame.bodies if b.tracked]
+        publish_raw = getattr(self.bus, "publish_raw", None)
+        if poses and publish_raw is not None:
+            publish_raw(m.VIZ_TRANSFORMS_KEY, viz.encode_transforms(frame.stamp_ns, poses),
+                        stamp_ns=frame.stamp_ns)
