@@ -50,10 +50,10 @@ def load_scene(path: str | Path) -> Scene:
         raise SceneError(source, "", f"cannot read file: {exc.strerror or exc}") from None
     try:
         scene = msgspec.json.decode(raw, type=Scene)
+    except msgspec.ValidationError as exc:  # a subclass of DecodeError: test it first
+        raise _from_validation_error(source, exc) from None
     except msgspec.DecodeError as exc:
         raise SceneError(source, "", _describe_json_error(raw, str(exc))) from None
-    except msgspec.ValidationError as exc:
-        raise _from_validation_error(source, exc) from None
     validate_scene(scene, source=source, base_dir=Path(path).resolve().parent)
     return scene
 
