@@ -16,6 +16,7 @@ class FakeBus:
         self.service = service
         self.clock = clock or ManualClock()
         self.sent: list[tuple[str, m.Message]] = []
+        self.raw: list[tuple[str, bytes]] = []
         self.logs: list[tuple[str, str]] = []
         self._subs: dict[str, list] = defaultdict(list)
         self._seq: dict[str, int] = defaultdict(int)
@@ -32,6 +33,15 @@ class FakeBus:
         for cb in list(self._subs.get(topic.key, [])):
             cb(msg)
         return msg
+
+    def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
+                    stamp_ns: int | None = None) -> m.Header:
+        """Record an already-encoded payload (e.g. Foxglove protobuf) in ``raw``."""
+        header = m.Header(sender=self.service, seq=self._seq[key],
+                          stamp_ns=self.clock.now_ns() if stamp_ns is None else stamp_ns)
+        self._seq[key] += 1
+        self.raw.append((key, payload))
+        return header
 
     def subscribe(self, topic: m.Topic, callback, *, key: str | None = None) -> None:
         self._subs[key or topic.key].append(callback)
