@@ -1,0 +1,192 @@
+"""The world-state estimator: geometric facts, change detection, events, publication rate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.bus import messages as m
+from services.mocap.frames import ContentsObservation
+from services.mocap.world_state import NS_PER_S, Thresholds
+from tests.mocap.helpers import MS, estimator, robot_state, run_frames, scene_frame
+from tests.mocap.scenes import LADLE_IN_POT, POT_XY, TABLE_Z, demo1, demo2
+
+
+def kinds(events: list[m.WorldEvent]) -> list[tuple[str, str]]:
+    return [(e.kind, e.object) for e in events]
+
+
+def test_demo2_ladle_inside_pot_has_liquid():
+    scene = demo2()
+    est = estimator(scene)
+    update = est.on_frame(scene_frame(scene, 0))
+    assert update.state is not None
+    facts = update.state.facts
+    assert "inside(ladle,pot)" in facts
+    assert "has_liquid(pot)" in facts
+    assert "has_liquid(ladle)" in facts
+    assert "has_liquid(bowl)" not in facts
+    assert "inside(ladle,bowl)" not in facts
+
+
+def test_demo1_ladle_outside_pot_has_nothing():
+    scene = demo1()
+    facts = estimator(scene).on_frame(scene_frame(scene, 0)).state.facts
+    assert "has_liquid(pot)" in facts
+    assert "has_liquid(ladle)" not in facts
+    assert not [f for f in facts if f.startswith("inside(")]
+
+
+def test_ladle_dipped_then_lifted_keeps_liquid_and_events_name_the_facts():
+    scene = demo1()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    dipped = est.on_frame(scene_frame(scene, 10 * MS, 1, moved={"ladle": LADLE_IN_POT}))
+    assert ("fact_added", "ladle") in kinds(dipped.events)
+    details = {e.detail for e in dipped.events if e.kind == "fact_added"}
+    assert details == {"inside(ladle,pot)", "has_liquid(ladle)"}
+    lifted = est.on_frame(scene_frame(scene, 20 * MS, 2, moved={"ladle": (POT_XY[0], POT_XY[1], TABLE_Z + 0.6)}))
+    removed = {e.detail for e in lifted.events if e.kind == "fact_removed"}
+    assert removed == {"inside(ladle,pot)"}
+    assert "has_liquid(ladle)" in lifted.state.facts
+
+
+def test_tool_tip_counts_not_the_origin():
+    """Only the ladle's tip (obj_pose + EE, +0.12 m along x) dips into the pot: inside still holds."""
+    scene = demo1()
+    est = estimator(scene)
+    rim_x = POT_XY[0] - 0.20
+    # origin 5 cm outside the pot's -x wall, tip 7 cm inside it
+    facts = est.on_frame(scene_frame(scene, 0, moved={"ladle": (rim_x - 0.05, POT_XY[1], TABLE_Z + 0.1)})).state.facts
+    assert "inside(ladle,pot)" in facts
+    # rotated 180 deg about z the tip points away from the pot: not inside
+    est2 = estimator(scene)
+    frame = scene_frame(scene, 0, moved={"ladle": (rim_x - 0.05, POT_XY[1], TABLE_Z + 0.1)})
+    for b in frame.bodies:
+        if b.name == "ladle":
+            b.pose.orientation = (0.0, 0.0, 1.0, 0.0)
+    assert "inside(ladle,pot)" not in est2.on_frame(frame).state.facts
+
+
+def test_contents_observation_overrides_geometry():
+    scene = demo2()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    update = est.on_contents(ContentsObservation(stamp_ns=5 * MS, has={"pot": [], "ladle": [], "bowl": ["liquid"]},
+                                                 present={"pot": True, "ladle": True, "bowl": True}))
+    facts = update.state.facts
+    assert "has_liquid(bowl)" in facts
+    assert "has_liquid(ladle)" not in facts and "has_liquid(pot)" not in facts
+    assert "inside(ladle,pot)" in facts  # geometry still holds
+
+
+def test_held_gives_gripped_and_carrying_and_tip_robot_at():
+    scene = demo1()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    update = est.on_robot_state(robot_state(4 * MS, held="ladle", held_loc=1))
+    assert {"gripped(ladle)", "is_robot_carrying"} <= set(update.state.facts)
+    assert update.state.held == "ladle" and update.state.held_loc == 1
+    # carry the ladle so its tip (grasp -0.12 + EE 0.24 = +0.12 m) is at the bowl's manipulation point
+    bowl = scene.object("bowl").pose.position
+    ladle_at = (bowl[0] - 0.12, bowl[1], bowl[2])
+    update = est.on_frame(scene_frame(scene, 8 * MS, 1, moved={"ladle": ladle_at}))
+    assert "robot_at(bowl,loc1)" in update.state.facts
+    assert not any(e.kind == "moved" for e in update.events)  # the robot moved it: no surprise
+    update = est.on_robot_state(robot_state(12 * MS))
+    assert "gripped(ladle)" not in update.state.facts and "is_robot_carrying" not in update.state.facts
+
+
+def test_gripper_point_gives_robot_at_manipulation_location():
+    scene = demo1()
+    ladle = scene.object("ladle")
+    loc2_point = np.asarray(ladle.pose.position) + np.asarray(ladle.affordances[1].manipulation.obj_pose)
+    est = estimator(scene, gripper=lambda base, arm: loc2_point + np.array([0.0, 0.0, 0.01]))
+    facts = est.on_frame(scene_frame(scene, 0)).state.facts
+    assert "robot_at(ladle,loc2)" in facts
+    assert "robot_at(ladle,loc1)" not in facts  # loc1 is 12 cm away, beyond the 5 cm tolerance
+
+
+def test_short_dropout_is_not_an_event_long_one_is_lost_then_found():
+    scene = demo1()
+    est = estimator(scene)
+    _, events = run_frames(est, scene, 0, 10)
+    # 0.2 s without the bowl: under the 0.5 s timeout
+    _, events = run_frames(est, scene, 40 * MS, 50, missing=("bowl",))
+    assert not [e for e in events if e.object == "bowl"]
+    _, events = run_frames(est, scene, 240 * MS, 10)
+    assert not [e for e in events if e.object == "bowl"]
+    # now 0.8 s untracked (reported but not valid): lost once, then found once
+    states, events = run_frames(est, scene, 280 * MS, 200, untracked=("bowl",))
+    assert kinds(events).count(("lost", "bowl")) == 1
+    assert any(not o.tracked for o in states[-1].objects if o.name == "bowl")
+    states, events = run_frames(est, scene, 1080 * MS, 5)
+    assert kinds(events).count(("found", "bowl")) == 1
+    assert all(o.tracked for o in states[0].objects)
+
+
+def test_moved_beyond_threshold_while_not_held():
+    scene = demo1()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    x, y, z = scene.object("bowl").pose.position
+    small = est.on_frame(scene_frame(scene, 100 * MS, 1, moved={"bowl": (x + 0.03, y, z)}))
+    assert not [e for e in small.events if e.kind == "moved"]
+    assert small.state is not None  # 3 cm is over the 2 cm publish threshold though
+    big = est.on_frame(scene_frame(scene, 200 * MS, 2, moved={"bowl": (x + 0.06, y, z)}))
+    assert kinds(big.events) == [("moved", "bowl")]
+    assert big.state.revision == small.state.revision + 1
+    assert big.events[0].revision == big.state.revision
+
+
+def test_published_only_on_change_and_at_steady_rate():
+    scene = demo1()
+    est = estimator(scene)
+    rng = np.random.default_rng(3)
+    states = []
+    revisions = []
+    # 3 s of still objects at 240 Hz with 1 mm noise
+    for i in range(720):
+        frame = scene_frame(scene, i * NS_PER_S // 240, i)
+        for b in frame.bodies:
+            b.pose.position = tuple(float(p + d) for p, d in zip(b.pose.position, rng.normal(0, 0.001, 3)))
+        update = est.on_frame(frame)
+        if update.state is not None:
+            states.append(update.stamp_ns)
+            revisions.append(update.state.revision)
+    # the first frame, then one per second of sim time; never a change
+    assert len(states) == 3
+    assert len(set(revisions)) == 1
+    gaps = np.diff(states)
+    assert all(g >= NS_PER_S for g in gaps)
+
+
+def test_rotation_beyond_threshold_publishes():
+    scene = demo1()
+    est = estimator(scene, thresholds=Thresholds(min_period_ns=0))
+    est.on_frame(scene_frame(scene, 0))
+    frame = scene_frame(scene, 10 * MS, 1)
+    for b in frame.bodies:
+        if b.name == "bowl":
+            b.pose.orientation = (0.0, 0.0, math.sin(math.radians(3)), math.cos(math.radians(3)))  # 6 deg
+    assert est.on_frame(frame).state is not None
+    frame = scene_frame(scene, 20 * MS, 2)
+    for b in frame.bodies:
+        if b.name == "bowl":
+            b.pose.orientation = (0.0, 0.0, math.sin(math.radians(3.5)), math.cos(math.radians(3.5)))
+    # only 1 deg from what was published: nothing new
+    assert est.on_frame(frame).state is None
+
+
+def test_removed_from_truth_drops_object_and_its_facts():
+    scene = demo2()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    update = est.on_contents(ContentsObservation(stamp_ns=5 * MS, has={"pot": ["liquid"]},
+                                                 present={"pot": True, "ladle": False, "bowl": True}))
+    assert ("removed", "ladle") in kinds(update.events)
+    assert "ladle" not in [o.name for o in update.state.objects]
+    assert not [f for f in update.state.facts if "ladle" in f]
+    again = est.on_contents(ContentsObservation(stamp_ns=9 * MS, present={"ladle": True}))
+    assert ("found", "ladle") in kinds(again.events)
