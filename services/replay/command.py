@@ -29,10 +29,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                               description="Build a Rerun recording of an episode log: scene, robot, "
                               "plans, logs.")
     v.add_argument("log", metavar="LOG", help="an MCAP log written by tamp record")
-    v.add_argument("--save", metavar="OUT.rrd", help="write the recording to a file instead of showing it")
-    v.add_argument("--web", action="store_true", help="serve the web viewer instead of the native one")
+    v.add_argument("--web", action="store_true", help="serve the web viewer (same as --serve)")
     v.add_argument("--rate-hz", type=float, default=30.0, help="pose sampling rate of the view (default 30)")
+    add_rerun_arguments(v)
     v.set_defaults(func=_view)
+
+
+def add_rerun_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``rr.script_add_args`` (what ``rr.script_setup`` reads), without importing rerun.
+
+    Importing rerun costs half a second, which every `tamp` command would pay at start-up;
+    tests/replay/test_view.py checks that these stay the same as rerun's.
+    """
+    group = parser.add_argument_group("rerun")
+    group.add_argument("--headless", action="store_true", help="don't show the viewer")
+    group.add_argument("--connect", action="store_true", help="connect to an external viewer")
+    group.add_argument("--serve", action="store_true", help="host a gRPC + web server, open a web viewer")
+    group.add_argument("--url", type=str, default=None, help="connect to this Rerun URL")
+    group.add_argument("--save", type=str, default=None, metavar="OUT.rrd",
+                       help="write the recording to a .rrd file instead of showing it")
+    group.add_argument("--stdout", action="store_true", help="write the recording to standard output")
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -1,0 +1,332 @@
+"""`tamp view LOG`: the episode as a Rerun recording on the log's sim-time timeline.
+
+Entities: ``world/environment`` (boundary, free-space alley), ``world/objects/<name>``
+(shape, pose over time, coloured by affordance state), ``world/robot/...`` (base,
+mast, lift carriage, telescoping arm, gripper), ``world/plan/...`` (base paths and
+arm waypoints of each step, the latest motion reply), ``plan`` (the plan as text with
+the active step) and ``logs/...`` (service logs, replans and their causes, world events).
+Poses are sampled at ``--rate-hz`` (30 Hz), not at the mocap's 240 Hz.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgspec
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from services.bus import messages as m
+from services.recorder.logfile import LoggedMessage
+from services.replay import view_geometry as g
+from services.scene.model import MeshShape, Scene, SceneObject
+
+APP_ID = "tamp_view"
+SIM_TIMELINE = "sim_time"
+LOG_TIMELINE = "log_time"
+PATH_COLOR = (60, 200, 90, 255)
+ARM_COLOR = (230, 90, 200, 255)
+INFEASIBLE_COLOR = (230, 60, 60, 255)
+
+_LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO, "warning": rr.TextLogLevel.WARN,
+           "error": rr.TextLogLevel.ERROR}
+
+
+def blueprint() -> rrb.Blueprint:
+    """3-D world on the left; the plan and the logs on the right."""
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial3DView(origin="world", name="world"),
+        rrb.Vertical(rrb.TextDocumentView(origin="plan", name="plan"),
+                     rrb.TextLogView(origin="logs", name="logs")),
+        column_shares=[3, 2]))
+
+
+def _boxes(boxes: list[g.Box], color: g.Rgba, label: str | None = None) -> rr.Boxes3D:
+    return rr.Boxes3D(centers=[b.center for b in boxes], half_sizes=[b.half_size for b in boxes],
+                      colors=[color] * len(boxes), fill_mode="solid",
+                      labels=[label] + [""] * (len(boxes) - 1) if label else None)
+
+
+@dataclass
+class EpisodeView:
+    """Turns logged messages, in order, into Rerun log calls on one recording."""
+
+    rec: rr.RecordingStream
+    rate_hz: float = 30.0
+    dims: g.StretchDims = field(default_factory=g.stretch_dims)
+    scene: Scene | None = None
+    robot: m.BaseState | None = None
+    plan: m.PlanMsg | None = None
+    status: m.EpisodeStatus | None = None
+    filled: dict[str, list[str]] = field(default_factory=dict)
+    held: str | None = None
+    _last_pose_ns: dict[str, int] = field(default_factory=dict)
+    _meshes: dict[str, Any] = field(default_factory=dict)
+
+    # -- dispatch -----------------------------------------------------------------------
+
+    def add(self, logged: LoggedMessage) -> None:
+        """Log one message at its sim time (publish stamp) and receive time."""
+        self.rec.set_time(SIM_TIMELINE, duration=np.timedelta64(logged.publish_time_ns, "ns"))
+        self.rec.set_time(LOG_TIMELINE, timestamp=np.datetime64(logged.log_time_ns, "ns"))
+        topic = m.topic_for_key(logged.topic)
+        if topic is None or logged.message_encoding != "json":
+            return  # foxglove transforms duplicate the poses the JSON messages carry
+        try:
+            msg = m.decode(logged.data, topic.type)
+        except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+            self.rec.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: undecodable ({exc})",
+                                                 level=rr.TextLogLevel.WARN))
+            return
+        handler = _HANDLERS.get(topic.key)
+        if handler is not None:
+            handler(self, msg, logged)
+
+    def _due(self, key: str, stamp_ns: int) -> bool:
+        """Decimate high-rate poses to rate_hz of sim time."""
+        last = self._last_pose_ns.get(key)
+        if last is not None and stamp_ns - last < 1e9 / self.rate_hz and stamp_ns >= last:
+            return False
+        self._last_pose_ns[key] = stamp_ns
+        return True
+
+    # -- scene ----------------------------------------------------------------------------
+
+    def on_scene(self, msg: m.SceneMsg, logged: LoggedMessage) -> None:
+        try:
+            scene = msgspec.convert(msg.scene, Scene)
+        except msgspec.ValidationError as exc:
+            self.rec.log("logs/view", rr.TextLog(f"scene message not a valid scene: {exc}",
+                                                 level=rr.TextLogLevel.ERROR))
+            return
+        self.scene = scene
+        boundary = [(x, y, 0.0) for x, y in scene.environment.boundary]
+        self.rec.log("world/environment/boundary",
+                     rr.LineStrips3D([[*boundary, boundary[0]]], colors=[(90, 90, 90, 255)], radii=0.01),
+                     static=True)
+        alley = _alley_strips(scene)
+        if alley:
+            self.rec.log("world/environment/alley", rr.LineStrips3D(alley, colors=[(90, 200, 250, 255)],
+                                                                    radii=0.006), static=True)
+        for obj in scene.objects:
+            self._log_object_pose(obj.name, obj.pose.position, g.rpy_quaternion(obj.pose.rpy))
+            self._log_object_shape(obj)
+        self.robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
+        for name, box in g.robot_static_boxes(self.dims).items():
+            self.rec.log(f"world/robot/{name}", _boxes([box], (70, 70, 80, 255)), static=True)
+        self._log_robot(self.robot, m.ArmState())
+
+    def _log_object_shape(self, obj: SceneObject) -> None:
+        color = g.object_color(obj, self.filled.get(obj.name, []), obj.name == self.held)
+        path = f"world/objects/{obj.name}/shape"
+        if isinstance(obj.shape, MeshShape):
+            mesh = self._mesh(obj.shape.mesh)
+            if mesh is not None:
+                self.rec.log(path, rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
+                                             albedo_factor=color))
+                return
+        self.rec.log(path, _boxes(g.object_boxes(obj), color, obj.name))
+
+    def _mesh(self, path: str) -> Any:
+        if path not in self._meshes:
+            try:
+                import trimesh
+
+                self._meshes[path] = trimesh.load(path, force="mesh")
+            except Exception as exc:  # a missing mesh is drawn as its bounding box
+                self.rec.log("logs/view", rr.TextLog(f"mesh {path}: {exc}; drawing its box",
+                                                     level=rr.TextLogLevel.WARN))
+                self._meshes[path] = None
+        return self._meshes[path]
+
+    def _log_object_pose(self, name: str, position: g.Vec3, quaternion: tuple[float, ...]) -> None:
+        self.rec.log(f"world/objects/{name}", rr.Transform3D(translation=position, quaternion=quaternion))
+
+    # -- world ----------------------------------------------------------------------------
+
+    def on_world_state(self, msg: m.WorldState, logged: LoggedMessage) -> None:
+        for obj in msg.objects:
+            self._log_object_pose(obj.name, obj.pose.position, obj.pose.orientation)
+        self._set_object_states(g.filled_affordances(msg.facts), msg.held)
+        self.robot = msg.robot
+        self._log_robot(msg.robot, msg.arm)
+
+    def _set_object_states(self, filled: dict[str, list[str]], held: str | None) -> None:
+        if (filled, held) == (self.filled, self.held) or self.scene is None:
+            return
+        changed = {n for n in set(filled) | set(self.filled) if filled.get(n) != self.filled.get(n)}
+        changed |= {n for n in (held, self.held) if n and held != self.held}
+        self.filled, self.held = filled, held
+        for obj in self.scene.objects:
+            if obj.name in changed:
+                self._log_object_shape(obj)
+
+    def on_mocap_frame(self, msg: m.MocapFrame, logged: LoggedMessage) -> None:
+        if self.scene is None or not self._due("mocap", msg.header.stamp_ns):
+            return
+        names = {obj.name for obj in self.scene.objects}
+        for body in msg.bodies:
+            if body.name in names and body.tracked:
+                self._log_object_pose(body.name, body.pose.position, body.pose.orientation)
+
+    def on_world_event(self, msg: m.WorldEvent, logged: LoggedMessage) -> None:
+        text = f"{msg.kind} {msg.object}" + (f": {msg.detail}" if msg.detail else "")
+        self.rec.log("logs/world", rr.TextLog(text, level=rr.TextLogLevel.INFO))
+
+    # -- robot ----------------------------------------------------------------------------
+
+    def on_robot_state(self, msg: m.RobotState, logged: LoggedMessage) -> None:
+        if not self._due("robot", msg.header.stamp_ns):
+            return
+        self.robot = msg.base
+        self._log_robot(msg.base, msg.arm)
+
+    def _log_robot(self, base: m.BaseState, arm: m.ArmState) -> None:
+        self.rec.log("world/robot", rr.Transform3D(translation=(base.x, base.y, 0.0),
+                                                   quaternion=g.yaw_quaternion(base.theta)))
+        self.rec.log("world/robot/lift", rr.Transform3D(translation=(0.0, 0.0, arm.lift_m)))
+        for name, box in g.lift_boxes(self.dims, arm.extension_m).items():
+            self.rec.log(f"world/robot/lift/{name}", _boxes([box], (200, 120, 60, 255) if name == "gripper"
+                                                             else (110, 110, 125, 255)))
+
+    # -- plans and motion -----------------------------------------------------------------
+
+    def on_plan(self, msg: m.PlanMsg, logged: LoggedMessage) -> None:
+        self.plan = msg
+        self.rec.log("world/plan/steps", rr.Clear(recursive=True))
+        start = self.robot or m.BaseState(0.0, 0.0, 0.0)
+        for i, (step, base_pts, arm_pts) in enumerate(g.step_paths(msg.motions, start, self.dims)):
+            path = f"world/plan/steps/{i:02d}"
+            if len(base_pts) >= 2:
+                self.rec.log(f"{path}/base", rr.LineStrips3D([base_pts], colors=[PATH_COLOR], radii=0.01,
+                                                             labels=[step]))
+            if arm_pts:
+                self.rec.log(f"{path}/arm", rr.LineStrips3D([arm_pts], colors=[ARM_COLOR], radii=0.006))
+        event = f"plan {msg.plan_id} ({msg.cause}): {msg.status}, cost {msg.cost}, {len(msg.steps)} steps"
+        if msg.reason:
+            event += f" - {msg.reason}"
+        rejected = [it for it in msg.iterations if not it.feasible]
+        if rejected:
+            event += f"; {len(rejected)} candidate plans rejected"
+        level = rr.TextLogLevel.INFO if msg.cause == "initial" else rr.TextLogLevel.WARN
+        self.rec.log("logs/plans", rr.TextLog(event, level=level))
+        for it in rejected:
+            self.rec.log("logs/plans", rr.TextLog(
+                f"  rejected at step {it.failed_step}: {it.reason}", level=rr.TextLogLevel.DEBUG))
+        self._log_plan_text()
+
+    def on_motion_reply(self, msg: m.MotionReply, logged: LoggedMessage) -> None:
+        start = msg.request.world.robot if msg.request is not None else (self.robot or m.BaseState(0, 0, 0))
+        color = PATH_COLOR if msg.feasible else INFEASIBLE_COLOR
+        [(_, base_pts, arm_pts)] = g.step_paths([m.StepMotion(step=msg.step, trajectory=msg.trajectory)],
+                                                start, self.dims)
+        self.rec.log("world/plan/motion", rr.Clear(recursive=True))
+        if len(base_pts) >= 2:
+            self.rec.log("world/plan/motion/base", rr.LineStrips3D([base_pts], colors=[color], radii=0.008,
+                                                                   labels=[msg.step]))
+        if arm_pts:
+            self.rec.log("world/plan/motion/arm", rr.LineStrips3D([arm_pts], colors=[color], radii=0.005))
+        if msg.samples:
+            self.rec.log("world/plan/motion/samples",
+                         rr.Points3D([(x, y, 0.02) for x, y, _ in msg.samples], colors=[color], radii=0.015))
+        if not msg.feasible:
+            self.rec.log("logs/motion", rr.TextLog(f"{msg.step}: infeasible at {msg.stage} ({msg.reason})",
+                                                   level=rr.TextLogLevel.WARN))
+
+    def on_status(self, msg: m.EpisodeStatus, logged: LoggedMessage) -> None:
+        self.status = msg
+        self._log_plan_text()
+
+    def _log_plan_text(self) -> None:
+        lines: list[str] = []
+        steps = list(self.status.plan) if self.status and self.status.plan else list(
+            self.plan.steps if self.plan else [])
+        if self.plan is not None:
+            lines.append(f"## Plan {self.plan.plan_id} ({self.plan.cause}): {self.plan.status}, "
+                         f"cost {self.plan.cost}")
+        if self.status is not None:
+            reason = f" - {self.status.reason}" if self.status.reason else ""
+            lines.append(f"**{self.status.state}**{reason}")
+        lines.append("")
+        active = self.status.step_index if self.status else -1
+        for i, step in enumerate(steps):
+            lines.append(f"{i + 1}. **▶ {step}**" if i == active else f"{i + 1}. {step}")
+        self.rec.log("plan", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
+
+    # -- logs -----------------------------------------------------------------------------
+
+    def on_log(self, msg: m.LogRecord, logged: LoggedMessage) -> None:
+        service = logged.topic.rsplit("/", 1)[-1]
+        level = _LEVELS.get(msg.level, rr.TextLogLevel.INFO)
+        self.rec.log(f"logs/{service}", rr.TextLog(msg.text, level=level))
+
+
+_HANDLERS = {
+    m.SCENE.key: EpisodeView.on_scene,
+    m.WORLD_STATE.key: EpisodeView.on_world_state,
+    m.MOCAP_FRAME.key: EpisodeView.on_mocap_frame,
+    m.WORLD_EVENT.key: EpisodeView.on_world_event,
+    m.ROBOT_STATE.key: EpisodeView.on_robot_state,
+    m.PLAN.key: EpisodeView.on_plan,
+    m.MOTION_REPLY.key: EpisodeView.on_motion_reply,
+    m.EPISODE_STATUS.key: EpisodeView.on_status,
+    m.LOG.key: EpisodeView.on_log,
+}
+
+
+def _alley_strips(scene: Scene) -> list[list[g.Vec3]]:
+    """Outlines of the free-space alley, if services.motion can compute it (else nothing)."""
+    try:
+        from services.motion.free_space import free_space_alley
+        from services.motion.geometry import build_geometry, transform_from_object_pose
+        from services.motion.stretch import BASE_RADIUS_M
+
+        footprints = [build_geometry(o, transform_from_object_pose(o.pose)).footprint()
+                      for o in scene.objects]
+        bounds = scene.environment.alley
+        alley = free_space_alley(scene.environment, footprints, BASE_RADIUS_M,
+                                 bounds.min_clearance_m, bounds.max_clearance_m)
+    except Exception:  # the view works without the motion package, or with a scene it cannot use
+        return []
+    polygons = getattr(alley, "geoms", [alley])
+    strips: list[list[g.Vec3]] = []
+    for poly in polygons:
+        for ring in [getattr(poly, "exterior", None), *getattr(poly, "interiors", [])]:
+            if ring is not None and not ring.is_empty:
+                strips.append([(float(x), float(y), 0.005) for x, y in ring.coords])
+    return strips
+
+
+def build_view(messages: list[LoggedMessage], rec: rr.RecordingStream, rate_hz: float = 30.0) -> EpisodeView:
+    """Log every message of an episode into ``rec``."""
+    view = EpisodeView(rec=rec, rate_hz=rate_hz)
+    for logged in messages:
+        view.add(logged)
+    return view
+
+
+def run_view(args: argparse.Namespace) -> int:
+    """`tamp view`: build the recording, then save it (--save), serve it (--web) or spawn the viewer."""
+    from services.replay.replayer import load_log
+
+    if args.rate_hz <= 0:
+        print(f"tamp view: --rate-hz {args.rate_hz}: must be > 0", file=sys.stderr)
+        return 2
+    loaded = load_log(args.log, prog="tamp view")
+    if loaded is None:
+        return 2
+    messages, _ = loaded
+    if args.web:
+        args.serve = True
+    rec = rr.script_setup(args, APP_ID, default_blueprint=blueprint())
+    build_view(messages, rec, rate_hz=args.rate_hz)
+    rec.flush()
+    if args.save:
+        rec.disconnect()
+        print(f"tamp view: wrote {args.save} ({len(messages)} messages)", file=sys.stderr)
+    rr.script_teardown(args)
+    return 0

@@ -1,0 +1,134 @@
+"""`tamp view LOG --save x.rrd` on a synthetic episode: a file rerun accepts, entities, poses that move."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+
+import msgspec
+import pyarrow as pa
+import pytest
+import rerun as rr
+
+from services.bus import messages as m
+from services.cli import main
+from services.replay import view_geometry as g
+from services.replay.command import add_rerun_arguments
+from services.scene import model as sm
+from tests.replay.logs import SEC, write_log
+
+
+def _scene() -> dict:
+    def obj(name, x, y, shape="box", affordances=()):
+        return sm.SceneObject(name=name, pose=sm.ObjectPose(position=(x, y, 0.0)),
+                              properties=sm.Properties(length=0.3, width=0.2, height=0.4, mass=1.0),
+                              shape=shape, affordances=[sm.Affordance(name=a) for a in affordances])
+    scene = sm.Scene(name="tiny", robot=sm.RobotSpec(pose=sm.BasePose(x=0.5, y=0.5)),
+                     environment=sm.Environment(boundary=[(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]),
+                     objects=[obj("table", 2.0, 2.0), obj("pot", 2.0, 1.0, "container", ["liquid"]),
+                              obj("ladle", 1.0, 2.0, "box", ["liquid"])],
+                     task=sm.Task(goal=["has_liquid(pot)"]))
+    return msgspec.to_builtins(scene)
+
+
+def _episode(tmp_path):
+    entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", 0, 0)]
+    drive = m.Trajectory(base=[(0.5, 0.5, 0.0), (1.0, 1.5, 1.57)])
+    reach = m.Trajectory(arm=[(0.5, 0.0), (0.5, 0.3)])
+    plan = m.PlanMsg(episode_id="e", plan_id=1, status="solved", cost=2,
+                     steps=["move_base loc1", "grasp ladle"],
+                     motions=[m.StepMotion(step="move_base loc1", trajectory=drive),
+                              m.StepMotion(step="grasp ladle", trajectory=reach)])
+    entries.append((m.PLAN.key, plan, "planner", SEC // 10, SEC // 10))
+    for i in range(40):  # 4 s of robot state at 10 Hz, driving along x and extending the arm
+        t = SEC // 5 + i * SEC // 10
+        state = m.RobotState(base=m.BaseState(0.5 + 0.02 * i, 0.5, 0.0),
+                             arm=m.ArmState(lift_m=0.3 + 0.01 * i, extension_m=0.005 * i))
+        entries.append((m.ROBOT_STATE.key, state, "bridge", t, t))
+        status = m.EpisodeStatus(episode_id="e", state="executing", step_index=i // 20, plan=plan.steps)
+        if i % 20 == 0:
+            entries.append((m.EPISODE_STATUS.key, status, "planner", t + 1, t + 1))
+        facts = ["has_liquid(ladle)"] if i >= 30 else []
+        world = m.WorldState(revision=i, robot=state.base, arm=state.arm, facts=facts,
+                             objects=[m.ObjectState(name="ladle",
+                                                    pose=m.Pose(position=(1.0, 2.0 - 0.01 * i, 0.0)))])
+        entries.append((m.WORLD_STATE.key, world, "mocap", t + 2, t + 2))
+    warning = m.LogRecord(level="warning", text="replanning")
+    entries.append((m.log_key("planner"), warning, "planner", 5 * SEC, 5 * SEC))
+    entries.append((m.PLAN.key, msgspec.structs.replace(plan, plan_id=2, cause="step_failed"), "planner",
+                    5 * SEC + 1, 5 * SEC + 1))
+    return write_log(tmp_path / "episode.mcap", entries)
+
+
+def _columns(rrd) -> dict[str, list[pa.RecordBatch]]:
+    out: dict[str, list[pa.RecordBatch]] = {}
+    for chunk in rr.chunk.RrdReader(rrd).stream():
+        out.setdefault(chunk.entity_path, []).append(chunk.to_record_batch())
+    return out
+
+
+def _values(batches: list[pa.RecordBatch], column_part: str) -> list:
+    """Every row of the component columns whose name contains column_part (a row: list of instances)."""
+    values = []
+    for batch in batches:
+        for name in batch.schema.names:
+            if column_part in name:
+                values += [v for v in batch.column(name).to_pylist() if v is not None]
+    return values
+
+
+def _instances(batches: list[pa.RecordBatch], column_part: str) -> list:
+    return [instance for row in _values(batches, column_part) for instance in row]
+
+
+def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
+    log = _episode(tmp_path)
+    out = tmp_path / "episode.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
+    rerun_cli = shutil.which("rerun")
+    assert rerun_cli is not None
+    verified = subprocess.run([rerun_cli, "rrd", "verify", str(out)], capture_output=True, text=True,
+                              timeout=120)
+    assert verified.returncode == 0, verified.stderr + verified.stdout
+    entities = _columns(out)
+    for path in ["/world/environment/boundary", "/world/objects/pot/shape", "/world/objects/ladle",
+                 "/world/robot", "/world/robot/base", "/world/robot/lift", "/world/robot/lift/arm",
+                 "/world/robot/lift/gripper", "/world/plan/steps/00/base", "/world/plan/steps/01/arm",
+                 "/plan", "/logs/planner", "/logs/plans"]:
+        assert path in entities, f"{path} missing; have {sorted(entities)}"
+    robot_x = {round(t[0], 3) for t in _instances(entities["/world/robot"], "translation")}
+    assert len(robot_x) > 5 and min(robot_x) == pytest.approx(0.5) and max(robot_x) > 1.0
+    lifts = {round(t[2], 3) for t in _instances(entities["/world/robot/lift"], "translation")}
+    assert len(lifts) > 5
+    ladle_y = {round(t[1], 3) for t in _instances(entities["/world/objects/ladle"], "translation")}
+    assert len(ladle_y) > 5
+    pot_boxes = _values(entities["/world/objects/pot/shape"], "half_size")
+    assert len(pot_boxes[0]) == 5  # an open container: bottom and four walls
+    ladle_colors = _instances(entities["/world/objects/ladle/shape"], "color")
+    assert len(set(ladle_colors)) == 2  # turns "filled" when has_liquid(ladle) appears
+    docs = " ".join(str(v) for v in _instances(entities["/plan"], "text"))
+    assert "▶ grasp ladle" in docs and "step_failed" in docs
+
+
+def test_rerun_flags_match_rerun_script_add_args():
+    ours, theirs = argparse.ArgumentParser(), argparse.ArgumentParser()
+    add_rerun_arguments(ours)
+    rr.script_add_args(theirs)
+    assert sorted(a.dest for a in ours._actions) == sorted(a.dest for a in theirs._actions)
+
+
+def test_container_geometry_and_gripper_reach():
+    pot = sm.SceneObject(name="pot", pose=sm.ObjectPose(position=(0.0, 0.0, 0.0)),
+                         properties=sm.Properties(length=0.4, width=0.2, height=0.3, mass=1.0),
+                         shape="container")
+    bottom, *walls = g.object_boxes(pot)
+    assert bottom.center[2] < 0.02 and all(w.half_size[2] == pytest.approx(0.15) for w in walls)
+    d = g.StretchDims()
+    near = g.gripper_point(d, m.BaseState(0.0, 0.0, 0.0), 0.5, 0.0)
+    far = g.gripper_point(d, m.BaseState(0.0, 0.0, 0.0), 0.5, 0.3)
+    assert far[1] == pytest.approx(near[1] - 0.3)  # the arm extends along base -y
+    turned = g.gripper_point(d, m.BaseState(0.0, 0.0, 3.14159265), 0.5, 0.0)
+    assert turned[1] == pytest.approx(-near[1], abs=1e-6)
+    assert g.filled_affordances(["has_liquid(pot)", "inside(ladle,pot)", "has_water( cup )"]) == {
+        "cup": ["water"], "pot": ["liquid"]}
