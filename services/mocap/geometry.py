@@ -85,10 +85,11 @@ def slerp(q1: Sequence[float], q2: Sequence[float], alpha: float) -> Quat:
     dot = float(a @ b)
     if dot < 0.0:  # q and -q are the same rotation; take the short way round
         b, dot = -b, -dot
-    if dot > 0.9995:  # nearly parallel: lerp is exact enough and avoids dividing by sin(~0)
+    # the angle between the unit 4-vectors, robust where acos(dot) loses digits near 1
+    theta = 2.0 * math.atan2(float(np.linalg.norm(a - b)), float(np.linalg.norm(a + b)))
+    if theta < 1e-9:  # the same orientation: nothing to interpolate, and sin(theta) would be ~0
         out = a + alpha * (b - a)
     else:
-        theta = math.acos(dot)
         out = (math.sin((1 - alpha) * theta) * a + math.sin(alpha * theta) * b) / math.sin(theta)
     out = out / np.linalg.norm(out)
     return (float(out[0]), float(out[1]), float(out[2]), float(out[3]))

@@ -12,7 +12,8 @@ MS = 1_000_000
 
 def body(name: str, position: tuple[float, float, float], orientation=(0.0, 0.0, 0.0, 1.0), *,
          tracked: bool = True, id: int = 0) -> m.RigidBody:
-    return m.RigidBody(name=name, id=id, pose=m.Pose(position=position, orientation=orientation), tracked=tracked)
+    pose = m.Pose(position=position, orientation=orientation)
+    return m.RigidBody(name=name, id=id, pose=pose, tracked=tracked)
 
 
 def scene_frame(scene: Scene, stamp_ns: int, number: int = 0, moved: dict | None = None,
@@ -29,7 +30,8 @@ def scene_frame(scene: Scene, stamp_ns: int, number: int = 0, moved: dict | None
 
 
 def robot_state(stamp_ns: int, held: str | None = None, held_loc: int | None = None) -> m.RobotState:
-    msg = m.RobotState(base=m.BaseState(x=0.0, y=0.0, theta=0.0), arm=m.ArmState(), held=held, held_loc=held_loc)
+    msg = m.RobotState(base=m.BaseState(x=0.0, y=0.0, theta=0.0), arm=m.ArmState(), held=held,
+                       held_loc=held_loc)
     msg.header = m.Header(sender="bridge", seq=0, stamp_ns=stamp_ns)
     return msg
 

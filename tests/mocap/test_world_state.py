@@ -46,7 +46,8 @@ def test_ladle_dipped_then_lifted_keeps_liquid_and_events_name_the_facts():
     assert ("fact_added", "ladle") in kinds(dipped.events)
     details = {e.detail for e in dipped.events if e.kind == "fact_added"}
     assert details == {"inside(ladle,pot)", "has_liquid(ladle)"}
-    lifted = est.on_frame(scene_frame(scene, 20 * MS, 2, moved={"ladle": (POT_XY[0], POT_XY[1], TABLE_Z + 0.6)}))
+    above = (POT_XY[0], POT_XY[1], TABLE_Z + 0.6)
+    lifted = est.on_frame(scene_frame(scene, 20 * MS, 2, moved={"ladle": above}))
     removed = {e.detail for e in lifted.events if e.kind == "fact_removed"}
     assert removed == {"inside(ladle,pot)"}
     assert "has_liquid(ladle)" in lifted.state.facts
@@ -58,11 +59,12 @@ def test_tool_tip_counts_not_the_origin():
     est = estimator(scene)
     rim_x = POT_XY[0] - 0.20
     # origin 5 cm outside the pot's -x wall, tip 7 cm inside it
-    facts = est.on_frame(scene_frame(scene, 0, moved={"ladle": (rim_x - 0.05, POT_XY[1], TABLE_Z + 0.1)})).state.facts
+    outside = (rim_x - 0.05, POT_XY[1], TABLE_Z + 0.1)
+    facts = est.on_frame(scene_frame(scene, 0, moved={"ladle": outside})).state.facts
     assert "inside(ladle,pot)" in facts
     # rotated 180 deg about z the tip points away from the pot: not inside
     est2 = estimator(scene)
-    frame = scene_frame(scene, 0, moved={"ladle": (rim_x - 0.05, POT_XY[1], TABLE_Z + 0.1)})
+    frame = scene_frame(scene, 0, moved={"ladle": outside})
     for b in frame.bodies:
         if b.name == "ladle":
             b.pose.orientation = (0.0, 0.0, 1.0, 0.0)
@@ -73,8 +75,9 @@ def test_contents_observation_overrides_geometry():
     scene = demo2()
     est = estimator(scene)
     est.on_frame(scene_frame(scene, 0))
-    update = est.on_contents(ContentsObservation(stamp_ns=5 * MS, has={"pot": [], "ladle": [], "bowl": ["liquid"]},
-                                                 present={"pot": True, "ladle": True, "bowl": True}))
+    seen = ContentsObservation(stamp_ns=5 * MS, has={"pot": [], "ladle": [], "bowl": ["liquid"]},
+                               present={"pot": True, "ladle": True, "bowl": True})
+    update = est.on_contents(seen)
     facts = update.state.facts
     assert "has_liquid(bowl)" in facts
     assert "has_liquid(ladle)" not in facts and "has_liquid(pot)" not in facts
@@ -150,7 +153,8 @@ def test_published_only_on_change_and_at_steady_rate():
     for i in range(720):
         frame = scene_frame(scene, i * NS_PER_S // 240, i)
         for b in frame.bodies:
-            b.pose.position = tuple(float(p + d) for p, d in zip(b.pose.position, rng.normal(0, 0.001, 3)))
+            b.pose.position = tuple(float(p + d) for p, d in zip(b.pose.position, rng.normal(0, 0.001, 3),
+                                                             strict=True))
         update = est.on_frame(frame)
         if update.state is not None:
             states.append(update.stamp_ns)
