@@ -79,9 +79,10 @@ class SimState:
     def apply(self, step: str, reply: MotionReply | None = None) -> None:
         """Advance by one step, using the motion reply's end state (None: symbolic only)."""
         name, *args = step.split()
-        if name == "grip":
-            self._attach(args[0])
         held = self.symbolic.held
+        if name == "grip":
+            held = args[0]
+            self._attach(held)
         if reply is not None:
             if reply.end_robot is not None:
                 self.robot = reply.end_robot

@@ -244,7 +244,10 @@ def _from_validation_error(source: str, exc: msgspec.ValidationError) -> SceneEr
     text = str(exc)
     match = re.search(r" - at `(\$[^`]*)`$", text)
     if match:
-        return SceneError(source, match.group(1), text[: match.start()])
+        what = text[: match.start()]
+        if what == "Number out of range":
+            what = "number out of range (must be a finite number)"
+        return SceneError(source, match.group(1), what)
     if text == "Number out of range":
         return SceneError(source, "", "a number is out of range (must be finite)")
     return SceneError(source, "$", text)
