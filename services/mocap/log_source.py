@@ -9,12 +9,13 @@ a file cut short is read up to where it ends.
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
 import msgspec
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 
 from services.bus import messages as m
 from services.mocap.frame_filter import DropCounts
@@ -30,18 +31,34 @@ class LogSourceError(ValueError):
     """The log cannot be used as a pose source; the message names the file and why."""
 
 
+def _decoded(records: Iterator, topic: m.Topic, drops: DropCounts) -> Iterator[m.Message]:
+    for _schema, _channel, message in records:
+        try:
+            yield m.decode(message.data, topic.type)
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            drops.count(MALFORMED_LOG_MESSAGE)
+
+
 def _messages(path: Path, topic: m.Topic, drops: DropCounts) -> Iterator[m.Message]:
+    """The topic's messages; a file without a readable summary (cut short) is read sequentially."""
+    yielded = 0
     try:
         with path.open("rb") as stream:
-            reader = make_reader(stream)
-            for _schema, _channel, message in reader.iter_messages(topics=[topic.key]):
-                try:
-                    yield m.decode(message.data, topic.type)
-                except (msgspec.ValidationError, msgspec.DecodeError):
-                    drops.count(MALFORMED_LOG_MESSAGE)
+            for msg in _decoded(make_reader(stream).iter_messages(topics=[topic.key]), topic, drops):
+                yielded += 1
+                yield msg
+        return
     except OSError as exc:
         raise LogSourceError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except (McapError, EOFError, ValueError) as exc:
+    except (McapError, EOFError, ValueError, struct.error) as exc:
+        if yielded:
+            log.warning("%s: log ends early (%s); using the messages before that", path, exc)
+            return
+    try:
+        with path.open("rb") as stream:
+            yield from _decoded(NonSeekingReader(stream).iter_messages(
+                topics=[topic.key], log_time_order=False), topic, drops)
+    except (McapError, EOFError, ValueError, struct.error) as exc:
         log.warning("%s: log ends early (%s); using the messages before that", path, exc)
 
 
