@@ -32,6 +32,7 @@ def _set(path: list, value):
         for key in path[:-1]:
             target = target[key]
         target[path[-1]] = value
+
     return edit
 
 
@@ -41,6 +42,7 @@ def _ladle(field_path: list, value):
         for key in field_path[:-1]:
             target = target[key]
         target[field_path[-1]] = value
+
     return edit
 
 
@@ -54,32 +56,84 @@ def _del_mass(d: dict) -> None:
 
 BAD = [
     ("missing field", _del_mass, "$.objects[4].properties", "missing required field `mass`"),
-    ("wrong type", _ladle(["properties", "mass"], "heavy"), "$.objects[4].properties.mass", "Expected `float`"),
+    (
+        "wrong type",
+        _ladle(["properties", "mass"], "heavy"),
+        "$.objects[4].properties.mass",
+        "Expected `float`",
+    ),
     ("unknown field", _ladle(["colour"], "red"), "$.objects[4]", "unknown field `colour`"),
     ("duplicate name", _dup, "$.objects[7].name", "duplicate object name 'bowl'"),
     ("zero size", _ladle(["properties", "width"], 0.0), "$.objects[4].properties.width", "must be > 0"),
-    ("negative size", _ladle(["properties", "height"], -0.1), "$.objects[4].properties.height", "must be > 0"),
-    ("negative mass", _ladle(["properties", "mass"], -1.0), "$.objects[4].properties.mass",
-     "must be >= 0, got -1"),
-    ("not orthonormal", _ladle(["affordances", 0, "manipulation", "obj_R"], [[1, 0, 0], [0, 2, 0], [0, 0, 1]]),
-     "$.objects[4].affordances[0].manipulation.obj_R", "not a rotation"),
-    ("reflection", _ladle(["affordances", 1, "manipulation", "obj_R"], [[1, 0, 0], [0, 1, 0], [0, 0, -1]]),
-     "$.objects[4].affordances[1].manipulation.obj_R", "determinant"),
+    (
+        "negative size",
+        _ladle(["properties", "height"], -0.1),
+        "$.objects[4].properties.height",
+        "must be > 0",
+    ),
+    (
+        "negative mass",
+        _ladle(["properties", "mass"], -1.0),
+        "$.objects[4].properties.mass",
+        "must be >= 0, got -1",
+    ),
+    (
+        "not orthonormal",
+        _ladle(["affordances", 0, "manipulation", "obj_R"], [[1, 0, 0], [0, 2, 0], [0, 0, 1]]),
+        "$.objects[4].affordances[0].manipulation.obj_R",
+        "not a rotation",
+    ),
+    (
+        "reflection",
+        _ladle(["affordances", 1, "manipulation", "obj_R"], [[1, 0, 0], [0, 1, 0], [0, 0, -1]]),
+        "$.objects[4].affordances[1].manipulation.obj_R",
+        "determinant",
+    ),
     ("goal unparsable", _set(["task", "goal", 0], "has_liquid(bowl"), "$.task.goal[0]", "expected"),
-    ("goal unknown predicate", _set(["task", "goal", 0], "full(bowl)"), "$.task.goal[0]", "unknown predicate"),
+    (
+        "goal unknown predicate",
+        _set(["task", "goal", 0], "full(bowl)"),
+        "$.task.goal[0]",
+        "unknown predicate",
+    ),
     ("goal arity", _set(["task", "goal", 0], "gripped(bowl, pot)"), "$.task.goal[0]", "takes 1 argument"),
-    ("goal unknown object", _set(["task", "goal", 0], "has_liquid(vase)"), "$.task.goal[0]",
-     "unknown object 'vase'"),
-    ("constraint unknown object", _set(["task", "constraints"], {"disable": [["ladle", "vase"]]}),
-     "$.task.constraints.disable[0][1]", "unknown object 'vase'"),
-    ("can_carry unknown object", _set(["task", "constraints"], {"can_carry": {"vase": True}}),
-     "$.task.constraints.can_carry.vase", "unknown object"),
-    ("boundary too short", _set(["environment", "boundary"], [[0, 0], [4, 0]]), "$.environment.boundary",
-     "at least 3 points"),
-    ("boundary not simple", _set(["environment", "boundary"], [[0, 0], [4, 4], [4, 0], [0, 4]]),
-     "$.environment.boundary", "not simple"),
+    (
+        "goal unknown object",
+        _set(["task", "goal", 0], "has_liquid(vase)"),
+        "$.task.goal[0]",
+        "unknown object 'vase'",
+    ),
+    (
+        "constraint unknown object",
+        _set(["task", "constraints"], {"disable": [["ladle", "vase"]]}),
+        "$.task.constraints.disable[0][1]",
+        "unknown object 'vase'",
+    ),
+    (
+        "can_carry unknown object",
+        _set(["task", "constraints"], {"can_carry": {"vase": True}}),
+        "$.task.constraints.can_carry.vase",
+        "unknown object",
+    ),
+    (
+        "boundary too short",
+        _set(["environment", "boundary"], [[0, 0], [4, 0]]),
+        "$.environment.boundary",
+        "at least 3 points",
+    ),
+    (
+        "boundary not simple",
+        _set(["environment", "boundary"], [[0, 0], [4, 4], [4, 0], [0, 4]]),
+        "$.environment.boundary",
+        "not simple",
+    ),
     ("robot model", _set(["robot", "model"], "pr2"), "$.robot.model", "Invalid enum value 'pr2'"),
-    ("mesh missing", _ladle(["shape"], {"mesh": "meshes/nope.stl"}), "$.objects[4].shape.mesh", "does not exist"),
+    (
+        "mesh missing",
+        _ladle(["shape"], {"mesh": "meshes/nope.stl"}),
+        "$.objects[4].shape.mesh",
+        "does not exist",
+    ),
     ("bad object name", _ladle(["name"], "Big Ladle"), "$.objects[4].name", "lower-case"),
     ("reserved name", _ladle(["name"], "idle"), "$.objects[4].name", "reserved"),
     ("robot outside", _set(["robot", "pose"], {"x": 9.0, "y": 0.5}), "$.robot.pose", "outside"),
@@ -130,7 +184,9 @@ def test_unreadable_mesh(tmp_path: Path) -> None:
     data["objects"][4]["shape"] = {"mesh": "junk.stl"}
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(data))
-    with pytest.raises(SceneError, match=r"\$\.objects\[4\]\.shape\.mesh: mesh file .* (unreadable|no vertices)"):
+    with pytest.raises(
+        SceneError, match=r"\$\.objects\[4\]\.shape\.mesh: mesh file .* (unreadable|no vertices)"
+    ):
         load_scene(path)
 
 
