@@ -1,0 +1,379 @@
+"""GENERATEARMWP (paper section III-E): lift and extension waypoints that reach a point without collision.
+
+The base turns so the goal lies on the arm's line (base -y), then the lift is searched
+in 1 cm steps from the goal height upward until the arm, the gripper and the held tool
+can extend above the goal; the arm then lowers to it. Every waypoint-to-waypoint
+segment moves one joint, and each segment is checked as the swept volume of the arm
+tube, the gripper box (both bloated by ARM_CLEARANCE_M) and the held tool, so nothing
+between waypoints is left unchecked. Retraction (after a grasp, after releasing, before
+driving) is the same search with the goal "arm retracted".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple
+
+import numpy as np
+
+from services.bus.messages import BaseState
+from services.motion import stretch as st
+from services.motion.collision import (
+    CollisionWorld,
+    Hull,
+    Query,
+    box_query,
+    capsule_query,
+    convex_hull,
+    hull_at,
+)
+
+Z_STEP_M = 0.01
+"""Lift search step (the paper's 1 cm)."""
+ARM_CLEARANCE_M = 0.01
+"""Bloat of the arm tube and gripper boxes (the paper bloats the objects by the arm's volume;
+we model the arm's volume itself, so this is only a safety margin)."""
+TIP_RADIUS_M = 0.005
+"""Radius of the sphere standing for a tool tip where only the tip may touch the destination."""
+LIFT_OFF_M = 0.02
+"""After a grasp the first 2 cm of lift separate the object from what it rests on (not checked)."""
+
+Case = Literal["reach", "place", "retract"]
+
+
+@dataclass(frozen=True)
+class Carried:
+    """The held object as part of the arm, relative to the gripper point in the base frame.
+
+    vertices_m: (N, 3) hull vertices of its geometry; tip_m: (3,) the tool tip (t_x, t_y, t_z).
+    """
+
+    name: str
+    vertices_m: np.ndarray
+    tip_m: np.ndarray
+    sweeps: dict[tuple[float, float], Hull | None] = field(default_factory=dict, compare=False, repr=False)
+
+    def sweep(self, delta_z_m: float, delta_d_m: float) -> Hull | None:
+        """The hull the object sweeps for an arm move by (dz, dd), relative to the start's gripper point.
+
+        The same move swept from any start is the same shape, so hulls are reused across the
+        lift search (the world-frame placement is a transform).
+        """
+        key = (round(delta_z_m, 6), round(delta_d_m, 6))
+        if key not in self.sweeps:
+            shift = np.array([0.0, -key[1], key[0]])
+            self.sweeps[key] = convex_hull(np.vstack([self.vertices_m, self.vertices_m + shift]))
+        return self.sweeps[key]
+
+
+class ArmResult(NamedTuple):
+    """What GENERATEARMWP answers.
+
+    theta: the base heading the waypoints are for; stage on failure: "reach" (goal out of
+    the arm's horizontal range from this base position), "joint_limit", "arm_collision";
+    obstacle: what was hit.
+    """
+
+    reachable: bool
+    waypoints: list[tuple[float, float]]
+    reason: str
+    theta: float
+    stage: str = ""
+    obstacle: str = ""
+
+
+def aim(base: BaseState, tip_offset: np.ndarray, goal_xyz: np.ndarray) -> tuple[float, float, float] | None:
+    """(heading, lift, extension) that put the end effector on ``goal_xyz`` from the base position.
+
+    The end effector sits at (gx + t_x, -(r0 + d) + t_y, z + z0 + t_z) in the base frame, so
+    its distance from the base origin fixes d and the bearing fixes the heading. None if the
+    goal is too close to the base's centre for any heading.
+    """
+    ex = st.GRIPPER_OFFSET_X_M + float(tip_offset[0])
+    vx, vy = float(goal_xyz[0]) - base.x, float(goal_xyz[1]) - base.y
+    rho_sq = vx * vx + vy * vy
+    if rho_sq < ex * ex:
+        return None
+    ey = -math.sqrt(rho_sq - ex * ex)
+    extension = float(tip_offset[1]) - st.GRIPPER_RETRACTED_Y_M - ey
+    theta = math.atan2(vy, vx) - math.atan2(ey, ex)
+    theta = math.atan2(math.sin(theta), math.cos(theta))
+    lift = float(goal_xyz[2]) - st.GRIPPER_Z_OFFSET_M - float(tip_offset[2])
+    return theta, lift, extension
+
+
+def headings(xy: np.ndarray, tip_offset: np.ndarray, goal_xyz: np.ndarray) -> np.ndarray:
+    """Vectorised ``aim`` heading for base positions xy (N, 2); NaN where no heading works."""
+    ex = st.GRIPPER_OFFSET_X_M + float(tip_offset[0])
+    vx, vy = float(goal_xyz[0]) - xy[:, 0], float(goal_xyz[1]) - xy[:, 1]
+    rho_sq = vx * vx + vy * vy
+    with np.errstate(invalid="ignore"):
+        ey = -np.sqrt(rho_sq - ex * ex)
+    theta = np.arctan2(vy, vx) - np.arctan2(ey, ex)
+    return np.where(rho_sq >= ex * ex, np.arctan2(np.sin(theta), np.cos(theta)), np.nan)
+
+
+def arm_axis(theta: np.ndarray | float) -> np.ndarray:
+    """World direction(s) the arm extends in for base heading(s) theta: base -y."""
+    theta = np.asarray(theta, dtype=float)
+    return np.stack([np.sin(theta), -np.cos(theta)], axis=-1)
+
+
+def reach_range_m(tip_offset: np.ndarray) -> tuple[float, float]:
+    """Horizontal distances from the base origin at which the end effector can be (min, max)."""
+    ex = st.GRIPPER_OFFSET_X_M + float(tip_offset[0])
+    near = st.GRIPPER_RETRACTED_Y_M + st.ARM_MIN_M - float(tip_offset[1])
+    far = st.GRIPPER_RETRACTED_Y_M + st.ARM_MAX_M - float(tip_offset[1])
+    return math.hypot(ex, max(near, 0.0)), math.hypot(ex, max(far, 0.0))
+
+
+def _base_box(
+    base: BaseState, x: tuple[float, float], y: tuple[float, float], z: tuple[float, float]
+) -> Query:
+    """A base-frame axis-aligned box (ranges) as a world query."""
+    c, s = math.cos(base.theta), math.sin(base.theta)
+    centre = np.array([(x[0] + x[1]) / 2, (y[0] + y[1]) / 2, (z[0] + z[1]) / 2])
+    tf = np.eye(4)
+    tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    tf[:3, 3] = st.base_to_world(base, centre)
+    return box_query(np.array([x[1] - x[0], y[1] - y[0], z[1] - z[0]]), tf)
+
+
+def robot_queries(base: BaseState, a: tuple[float, float], b: tuple[float, float]) -> list[Query]:
+    """Swept volumes of the arm tube and the gripper moving from (lift, ext) a to b."""
+    c = ARM_CLEARANCE_M
+    z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
+    d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
+    tube = _base_box(
+        base,
+        (st.ARM_TUBE_X_M[0] - c, st.ARM_TUBE_X_M[1] + c),
+        (-(st.ARM_TUBE_FRONT_Y_M + d_hi) - c, -st.ARM_TUBE_BACK_Y_M),
+        (z_lo + st.ARM_TUBE_Z_OFFSET_M[0] - c, z_hi + st.ARM_TUBE_Z_OFFSET_M[1] + c),
+    )
+    gripper = _base_box(
+        base,
+        (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c),
+        (-(st.GRIPPER_BOX_Y_M[1] + d_hi) - c, -(st.GRIPPER_BOX_Y_M[0] + d_lo) + c),
+        (z_lo + st.GRIPPER_BOX_Z_OFFSET_M[0] - c, z_hi + st.GRIPPER_BOX_Z_OFFSET_M[1] + c),
+    )
+    return [tube, gripper]
+
+
+def _tool_query(
+    base: BaseState, carried: Carried, a: tuple[float, float], b: tuple[float, float]
+) -> Query | None:
+    hull = carried.sweep(b[0] - a[0], b[1] - a[1])
+    if hull is None:
+        return None
+    c, s = math.cos(base.theta), math.sin(base.theta)
+    tf = np.eye(4)
+    tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    tf[:3, 3] = st.base_to_world(base, st.gripper_in_base(a[0], a[1]))
+    return hull_at(hull, tf)
+
+
+def tip_world(base: BaseState, carried: Carried | None, arm: tuple[float, float]) -> np.ndarray:
+    """World position of the end effector (the held tool's tip, or the gripper point)."""
+    tip = np.zeros(3) if carried is None else carried.tip_m
+    return st.base_to_world(base, st.gripper_in_base(arm[0], arm[1]) + tip)
+
+
+def segment_hit(
+    world: CollisionWorld,
+    base: BaseState,
+    a: tuple[float, float],
+    b: tuple[float, float],
+    carried: Carried | None,
+    exclude: frozenset[str],
+    tip_only: str | None = None,
+) -> str | None:
+    """The obstacle the arm (and held tool) hits moving from a to b, or None.
+
+    tip_only: an obstacle the held tool may overlap except at its tip (the container it
+    dips into: a real tool enters tilted; we hold it rigid, so only its tip is checked).
+    """
+    hits = []
+    hit = world.first_hit(robot_queries(base, a, b), exclude)
+    if hit:
+        hits.append(hit)
+    if carried is not None:
+        tool = _tool_query(base, carried, a, b)
+        tool_exclude = exclude | {carried.name} | ({tip_only} if tip_only else set())
+        if tool is not None:
+            hit = world.first_hit([tool], frozenset(tool_exclude))
+            if hit:
+                hits.append(hit)
+        if tip_only and tip_only not in exclude:
+            tip = capsule_query(tip_world(base, carried, a), tip_world(base, carried, b), TIP_RADIUS_M)
+            hit = world.first_hit([tip], only=tip_only)
+            if hit:
+                hits.append(hit)
+    return min(hits) if hits else None
+
+
+def _dedupe(points: list[tuple[float, float]], start: tuple[float, float]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    last = start
+    for p in points:
+        p = (round(p[0], 6), round(p[1], 6))
+        if abs(p[0] - last[0]) > 1e-9 or abs(p[1] - last[1]) > 1e-9:
+            out.append(p)
+            last = p
+    return out
+
+
+def arm_waypoints(
+    base: BaseState,
+    tip_offset: np.ndarray,
+    goal_xyz: np.ndarray,
+    collision_world: CollisionWorld,
+    case: Case,
+    *,
+    start_arm: tuple[float, float] = (0.2, 0.0),
+    carried: Carried | None = None,
+    target: str | None = None,
+    exclude: frozenset[str] = frozenset(),
+    rise_base: BaseState | None = None,
+    rise_memo: dict[float, str | None] | None = None,
+) -> ArmResult:
+    """GENERATEARMWP from the base position ``base`` (its heading is replaced by the one returned).
+
+    case "reach": the bare gripper reaches a grasp point; ``target`` (the object to grasp)
+    is ignored while lowering onto it. case "place": the held tool's tip goes to the goal;
+    ``target`` (the destination) may be entered by the tip only while lowering. case
+    "retract": rise from ``start_arm`` and retract (goal_xyz is ignored). Waypoints are
+    [[lift_m, extension_m], ...] from ``start_arm`` on.
+
+    rise_base: where the first waypoint (the rise to the clear height at the start
+    extension) happens when that is not ``base``: the robot raises the arm before it
+    drives, so the rise is checked there and the raised arm is checked on arrival.
+    rise_memo: a dict the caller passes to every sample with the same rise_base and
+    start_arm; rise checks do not depend on the sample, so they are computed once.
+    """
+    if case == "retract":
+        return retract_waypoints(base, start_arm, collision_world, carried=carried, exclude=exclude)
+    aimed = aim(base, tip_offset, goal_xyz)
+    if aimed is None:
+        return ArmResult(False, [], "goal is at the base's centre", base.theta, "reach")
+    theta, z_goal, d_goal = aimed
+    turned = BaseState(base.x, base.y, theta)
+    if not st.LIFT_MIN_M - 1e-9 <= z_goal <= st.LIFT_MAX_M + 1e-9:
+        return ArmResult(
+            False,
+            [],
+            f"goal height needs lift {z_goal:.3f} m outside [{st.LIFT_MIN_M}, {st.LIFT_MAX_M}]",
+            theta,
+            "joint_limit",
+        )
+    if not st.ARM_MIN_M - 1e-9 <= d_goal <= st.ARM_MAX_M + 1e-9:
+        return ArmResult(
+            False,
+            [],
+            f"goal needs extension {d_goal:.3f} m outside [{st.ARM_MIN_M}, {st.ARM_MAX_M}]",
+            theta,
+            "reach",
+        )
+    z_goal = min(max(z_goal, st.LIFT_MIN_M), st.LIFT_MAX_M)
+    d_goal = min(max(d_goal, st.ARM_MIN_M), st.ARM_MAX_M)
+    z0, d0 = start_arm
+    first_hit = ""
+    z_clear = z_goal
+    rise_hits: dict[float, str | None] = {} if rise_memo is None else rise_memo
+    while z_clear <= st.LIFT_MAX_M + 1e-9:
+        hit = segment_hit(collision_world, turned, (z_clear, d0), (z_clear, d_goal), carried, exclude)
+        if hit is None and rise_base is None:
+            hit = segment_hit(collision_world, turned, (z0, d0), (z_clear, d0), carried, exclude)
+        elif hit is None:
+            hit = rise_hits.get(z_clear, "?")
+            if hit == "?":
+                hit = rise_hits[z_clear] = segment_hit(
+                    collision_world, rise_base, (z0, d0), (z_clear, d0), carried, exclude
+                )
+        if hit is None:
+            break
+        first_hit = first_hit or hit
+        z_clear = round(z_clear + Z_STEP_M, 6)
+    else:
+        return ArmResult(
+            False,
+            [],
+            f"no lift height up to {st.LIFT_MAX_M} m lets the arm extend without hitting {first_hit}",
+            theta,
+            "arm_collision",
+            first_hit,
+        )
+    lower_exclude = exclude | {target} if (case == "reach" and target) else exclude
+    hit = segment_hit(
+        collision_world,
+        turned,
+        (z_clear, d_goal),
+        (z_goal, d_goal),
+        carried,
+        frozenset(lower_exclude),
+        tip_only=target if case == "place" else None,
+    )
+    if hit is not None:
+        return ArmResult(
+            False,
+            [],
+            f"lowering from {z_clear:.2f} m to {z_goal:.2f} m hits {hit}",
+            theta,
+            "arm_collision",
+            hit,
+        )
+    waypoints = _dedupe([(z_clear, d0), (z_clear, d_goal), (z_goal, d_goal)], (z0, d0))
+    return ArmResult(True, waypoints, "", theta)
+
+
+def retract_waypoints(
+    base: BaseState,
+    start_arm: tuple[float, float],
+    collision_world: CollisionWorld,
+    *,
+    carried: Carried | None = None,
+    exclude: frozenset[str] = frozenset(),
+    min_rise_m: float = 0.0,
+    rise_exclude: frozenset[str] = frozenset(),
+    unchecked_rise_m: float = 0.0,
+    rise_tip_only: str | None = None,
+) -> ArmResult:
+    """Rise (at least ``min_rise_m``) and retract to RETRACTED_EXTENSION_M without collision.
+
+    rise_exclude: obstacles ignored while rising only (a just-released object the fingers
+    slide up along); unchecked_rise_m: the start of the rise not checked (lift-off);
+    rise_tip_only: the container the held tool's tip is in, entered by the tip only.
+    """
+    z0, d0 = start_arm
+    d_safe = st.RETRACTED_EXTENSION_M
+    if d0 <= d_safe + 1e-9 and min_rise_m <= 0.0:
+        return ArmResult(True, [], "", base.theta)
+    z_r = round(z0 + min_rise_m, 6)
+    if z_r > st.LIFT_MAX_M + 1e-9:
+        return ArmResult(
+            False, [], f"cannot rise {min_rise_m:.2f} m above lift {z0:.2f} m", base.theta, "joint_limit"
+        )
+    first_hit = ""
+    rise_from = (min(z0 + unchecked_rise_m, z_r), d0)
+    while z_r <= st.LIFT_MAX_M + 1e-9:
+        hit = segment_hit(collision_world, base, (z_r, d0), (z_r, d_safe), carried, exclude) or segment_hit(
+            collision_world,
+            base,
+            rise_from,
+            (z_r, d0),
+            carried,
+            exclude | rise_exclude,
+            tip_only=rise_tip_only,
+        )
+        if hit is None:
+            return ArmResult(True, _dedupe([(z_r, d0), (z_r, d_safe)], (z0, d0)), "", base.theta)
+        first_hit = first_hit or hit
+        z_r = round(z_r + Z_STEP_M, 6)
+    return ArmResult(
+        False,
+        [],
+        f"no lift height lets the arm retract without hitting {first_hit}",
+        base.theta,
+        "arm_collision",
+        first_hit,
+    )

@@ -1,0 +1,164 @@
+"""Collision checks of the arm (and what it holds) against the scene's objects, with python-fcl.
+
+Obstacles are FCL primitives (a box per solid part, five per open container) or BVH
+meshes; a numpy AABB broad phase picks candidates and FCL decides. Queries are the
+*swept* volumes of an axis-aligned arm motion, so one query checks a whole segment:
+a box translated along a base axis sweeps exactly the box spanning its two ends, a
+convex tool sweeps the convex hull of its two copies, a point sweeps a capsule.
+Candidates are tried in name order, so the reported obstacle is deterministic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import fcl
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from services.motion.geometry import ObjectGeometry
+
+_REQUEST = fcl.CollisionRequest()
+
+
+@dataclass
+class Query:
+    """One volume to test: an FCL object and its world AABB."""
+
+    obj: fcl.CollisionObject
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _transform(tf: np.ndarray) -> fcl.Transform:
+    return fcl.Transform(np.ascontiguousarray(tf[:3, :3]), np.ascontiguousarray(tf[:3, 3]))
+
+
+def box_query(extents: np.ndarray, tf: np.ndarray) -> Query:
+    """A solid box of ``extents`` centred at the 4x4 transform ``tf``."""
+    half = np.abs(tf[:3, :3]) @ (np.asarray(extents) / 2)
+    centre = tf[:3, 3]
+    return Query(
+        fcl.CollisionObject(fcl.Box(*map(float, extents)), _transform(tf)), centre - half, centre + half
+    )
+
+
+@dataclass
+class Hull:
+    """A solid convex hull in its own frame, placed into the world per query."""
+
+    geom: fcl.Convex
+    verts: np.ndarray
+
+
+def convex_hull(points: np.ndarray) -> Hull | None:
+    """The solid convex hull of points (None if they are degenerate even after joggling)."""
+    pts = np.asarray(points, dtype=float)
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:
+        try:
+            hull = ConvexHull(pts, qhull_options="QJ")
+        except QhullError:
+            return None
+    verts = pts[hull.vertices]
+    index = {int(v): i for i, v in enumerate(hull.vertices)}
+    faces: list[int] = []
+    for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
+        a, b, c = (index[int(v)] for v in simplex)
+        if np.dot(np.cross(verts[b] - verts[a], verts[c] - verts[a]), eq[:3]) < 0:
+            b, c = c, b  # outward winding
+        faces.extend((3, a, b, c))
+    return Hull(fcl.Convex(verts, len(hull.simplices), faces), verts)
+
+
+def hull_at(hull: Hull, tf: np.ndarray) -> Query:
+    """The hull placed at the 4x4 transform ``tf``."""
+    world = apply_tf(tf, hull.verts)
+    return Query(fcl.CollisionObject(hull.geom, _transform(tf)), world.min(axis=0), world.max(axis=0))
+
+
+def apply_tf(tf: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ tf[:3, :3].T + tf[:3, 3]
+
+
+def hull_query(points: np.ndarray) -> Query | None:
+    """The solid convex hull of world points (None if they are degenerate)."""
+    hull = convex_hull(points)
+    return None if hull is None else hull_at(hull, np.eye(4))
+
+
+def capsule_query(p0: np.ndarray, p1: np.ndarray, radius_m: float) -> Query:
+    """The volume a sphere of ``radius_m`` sweeps from p0 to p1."""
+    p0, p1 = np.asarray(p0, dtype=float), np.asarray(p1, dtype=float)
+    axis = p1 - p0
+    length = float(np.linalg.norm(axis))
+    tf = np.eye(4)
+    tf[:3, 3] = (p0 + p1) / 2
+    if length < 1e-9:
+        geom: fcl.CollisionGeometry = fcl.Sphere(radius_m)
+    else:
+        z = axis / length
+        helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(helper, z)
+        x /= np.linalg.norm(x)
+        tf[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+        geom = fcl.Capsule(radius_m, length)
+    lo = np.minimum(p0, p1) - radius_m
+    hi = np.maximum(p0, p1) + radius_m
+    return Query(fcl.CollisionObject(geom, _transform(tf)), lo, hi)
+
+
+class CollisionWorld:
+    """The scene's objects as FCL obstacles, built once per world snapshot (and cached by the caller)."""
+
+    def __init__(self, geometries: list[ObjectGeometry]) -> None:
+        self.names: list[str] = []
+        self._objects: list[fcl.CollisionObject] = []
+        los, his = [], []
+        for geom in sorted(geometries, key=lambda g: g.name):
+            for obj, lo, hi in _obstacle_parts(geom):
+                self.names.append(geom.name)
+                self._objects.append(obj)
+                los.append(lo)
+                his.append(hi)
+        self._lo = np.array(los).reshape(-1, 3)
+        self._hi = np.array(his).reshape(-1, 3)
+        self._names = np.array(self.names, dtype=object)
+
+    def first_hit(
+        self, queries: list[Query], exclude: frozenset[str] = frozenset(), only: str | None = None
+    ) -> str | None:
+        """The name of the first obstacle (in name order) any query touches, or None if all are clear.
+
+        exclude: obstacles to ignore; only: if given, test that obstacle alone.
+        """
+        if not self._objects:
+            return None
+        hits: list[str] = []
+        for query in queries:
+            overlap = np.all((self._lo <= query.hi) & (self._hi >= query.lo), axis=1)
+            for i in np.flatnonzero(overlap):
+                name = self.names[i]
+                if name in exclude or (only is not None and name != only) or (hits and name >= min(hits)):
+                    continue
+                result = fcl.CollisionResult()
+                if fcl.collide(query.obj, self._objects[i], _REQUEST, result):
+                    hits.append(name)
+                    break
+        return min(hits) if hits else None
+
+
+def _obstacle_parts(geom: ObjectGeometry) -> list[tuple[fcl.CollisionObject, np.ndarray, np.ndarray]]:
+    if geom.mesh_world is not None:
+        mesh = geom.mesh_world
+        model = fcl.BVHModel()
+        model.beginModel(len(mesh.vertices), len(mesh.faces))
+        model.addSubModel(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64))
+        model.endModel()
+        return [(fcl.CollisionObject(model, fcl.Transform()), mesh.bounds[0].copy(), mesh.bounds[1].copy())]
+    parts = []
+    for extents, tf in geom.boxes:
+        q = box_query(extents, tf)
+        parts.append((q.obj, q.lo, q.hi))
+    return parts

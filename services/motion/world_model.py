@@ -1,0 +1,108 @@
+"""The motion planner's view of one world snapshot, and the cache of what is expensive to derive.
+
+Object geometry, FCL obstacles, the free-space alley and its roadmap depend only on the
+scene and the objects' poses, so they are computed once per distinct snapshot (keyed by
+a hash of exactly those inputs) and reused by every request on the same world. The
+cache only saves time: a hit returns what a miss would compute.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import msgspec
+import networkx as nx
+from shapely.geometry.base import BaseGeometry
+
+from services.bus.messages import MotionWorld
+from services.motion import stretch as st
+from services.motion.collision import CollisionWorld
+from services.motion.free_space import free_space_alley
+from services.motion.geometry import (
+    ObjectGeometry,
+    build_geometry,
+    transform_from_object_pose,
+    transform_from_pose,
+)
+from services.motion.roadmap import visibility_roadmap
+from services.scene.model import Scene
+
+CACHE_SIZE = 32
+
+
+class WorldError(ValueError):
+    """The request's world snapshot cannot be used (bad scene, unreadable mesh)."""
+
+
+@dataclass
+class DerivedWorld:
+    """Everything derived from a scene + object poses."""
+
+    scene: Scene
+    geoms: dict[str, ObjectGeometry]
+    collision: CollisionWorld
+    free_space: BaseGeometry
+    roadmap: nx.Graph
+
+
+_cache: OrderedDict[str, DerivedWorld] = OrderedDict()
+_lock = threading.Lock()
+_ENCODER = msgspec.json.Encoder(order="deterministic")
+
+
+def world_key(world: MotionWorld) -> str:
+    """Hash of the inputs derived data depends on: the scene, the objects' poses, what is held."""
+    payload = _ENCODER.encode([world.scene, sorted(world.objects, key=lambda o: o.name), world.held])
+    return hashlib.sha256(payload).hexdigest()
+
+
+def derive_world(world: MotionWorld) -> DerivedWorld:
+    """Build the derived world (uncached)."""
+    try:
+        scene = msgspec.convert(world.scene, Scene)
+    except msgspec.ValidationError as exc:
+        raise WorldError(f"world.scene is not a valid scene: {exc}") from exc
+    poses = {o.name: o.pose for o in world.objects}
+    geoms: dict[str, ObjectGeometry] = {}
+    for obj in sorted(scene.objects, key=lambda o: o.name):
+        tf = (
+            transform_from_pose(poses[obj.name])
+            if obj.name in poses
+            else transform_from_object_pose(obj.pose)
+        )
+        try:
+            geoms[obj.name] = build_geometry(obj, tf)
+        except (OSError, ValueError) as exc:
+            raise WorldError(f"object {obj.name!r}: {exc}") from exc
+    alley = scene.environment.alley
+    # the held object travels with the robot: it is no floor obstacle (nor an arm obstacle, see arm.py)
+    footprints = [g.footprint() for name, g in geoms.items() if name != world.held]
+    free = free_space_alley(
+        scene.environment, footprints, st.BASE_RADIUS_M, alley.min_clearance_m, alley.max_clearance_m
+    )
+    return DerivedWorld(scene, geoms, CollisionWorld(list(geoms.values())), free, visibility_roadmap(free))
+
+
+def cached_world(world: MotionWorld) -> DerivedWorld:
+    """The derived world for a snapshot, from the cache when the same snapshot was seen before."""
+    key = world_key(world)
+    with _lock:
+        hit = _cache.get(key)
+        if hit is not None:
+            _cache.move_to_end(key)
+            return hit
+    derived = derive_world(world)
+    with _lock:
+        _cache[key] = derived
+        while len(_cache) > CACHE_SIZE:
+            _cache.popitem(last=False)
+    return derived
+
+
+def clear_cache() -> None:
+    """Forget every derived world (benchmarks measure cold calls with it)."""
+    with _lock:
+        _cache.clear()
