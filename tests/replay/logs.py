@@ -13,8 +13,11 @@ SEC = 1_000_000_000
 
 
 def write_log(path: Path, entries: Iterable[tuple[str, m.Message, str, int, int]], *,
-              finish: bool = True) -> Path:
-    """Write (key, message, sender, log_time_ns, stamp_ns) entries; seqs count per (key, sender)."""
+              finish: bool = True, flush_every: int = 0) -> Path:
+    """Write (key, message, sender, log_time_ns, stamp_ns) entries; seqs count per (key, sender).
+
+    flush_every: close a chunk after every that many messages (as the recorder does over time).
+    """
     seqs: dict[tuple[str, str], int] = {}
     with path.open("wb") as f:
         writer = EpisodeWriter(f, scene_name="test")
@@ -24,6 +27,8 @@ def write_log(path: Path, entries: Iterable[tuple[str, m.Message, str, int, int]
             msg.header = m.Header(sender=sender, seq=seq, stamp_ns=stamp_ns)
             result = writer.add_sample(key, m.encode(msg), attachment_for(msg.header), log_ns)
             assert result == "written", (key, result)
+            if flush_every and sum(seqs.values()) % flush_every == 0:
+                writer.flush()
         if finish:
             writer.finish()
         else:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import signal
 import threading
 import time
 
 from services.bus import messages as m
 from services.bus.session import parse_attachment
+from services.recorder.logfile import LogReader
 from tests.recorder.harness import client_bus, router, tamp, wait_until
 from tests.replay.logs import SEC, write_log
 
@@ -14,7 +16,7 @@ N = 9
 SPAN_S = 0.8
 
 
-def _log(tmp_path):
+def _log(tmp_path, flush_every: int = 0):
     entries = []
     for i in range(N):
         t = int(i * SPAN_S / (N - 1) * SEC)
@@ -22,7 +24,7 @@ def _log(tmp_path):
         entries.append((m.EPISODE_STATUS.key, status, "planner", 5 * SEC + t, 77 + t))
         entries.append((m.log_key("planner"), m.LogRecord(level="info", text=str(i)), "planner",
                         5 * SEC + t + 1, 78 + t))
-    return write_log(tmp_path / "ep.mcap", entries)
+    return write_log(tmp_path / "ep.mcap", entries, flush_every=flush_every)
 
 
 def _replay(endpoint: str, log, *extra: str) -> list[tuple[float, str, tuple[str, int, int]]]:
@@ -68,3 +70,51 @@ def test_topic_filter_and_start(tmp_path):
         got = _replay(endpoint, log, "--rate", "0", "--topics", "tamp/log/*")
         assert {key for _, key, _ in got} == {"tamp/log/planner"}
         assert [att[1] for _, _, att in got] == list(range(N))
+
+
+def test_sigint_stops_a_looping_replay_cleanly(tmp_path):
+    log = _log(tmp_path)
+    got: list[str] = []
+    with router() as endpoint, client_bus("probe", endpoint) as probe:
+        probe.subscribe_raw("tamp/**", lambda sample: got.append(str(sample.key_expr)))
+        proc = tamp("replay", str(log), "-e", endpoint, "--loop", "--rate", "4")
+        assert wait_until(lambda: len(got) > 2 * N, timeout_s=30), "the loop never came round"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode in (0, 130), err
+    assert "Traceback" not in err and "stopped" in err
+
+
+def _last_chunk_start(data: bytes) -> int:
+    """Offset of the last Chunk record of a log."""
+    import io
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    stream = io.BytesIO(data)
+    pos, last = 8, None
+    for record in StreamReader(stream, emit_chunks=True).records:
+        if isinstance(record, Chunk):
+            last = pos
+        pos = stream.tell()
+    assert last is not None
+    return last
+
+
+def test_truncated_log_plays_what_is_readable_and_says_so(tmp_path):
+    whole = _log(tmp_path, flush_every=2)
+    reader = LogReader(whole)
+    assert len(list(reader.messages())) == 2 * N
+    data = whole.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: _last_chunk_start(data) + 40])  # into the last chunk, as a SIGKILL would
+    got: list[str] = []
+    with router() as endpoint, client_bus("probe", endpoint) as probe:
+        probe.subscribe_raw("tamp/**", lambda sample: got.append(str(sample.key_expr)))
+        proc = tamp("replay", str(cut), "-e", endpoint, "--rate", "0", "-q")
+        _, err = proc.communicate(timeout=60)
+        assert wait_until(lambda: f"sent {len(got)} messages" in err, timeout_s=10), (len(got), err)
+    assert proc.returncode == 2
+    assert 0 < len(got) < 2 * N
+    assert "ends early" in err and "using what was readable" in err and "Traceback" not in err

@@ -132,3 +132,17 @@ def test_container_geometry_and_gripper_reach():
     assert turned[1] == pytest.approx(-near[1], abs=1e-6)
     assert g.filled_affordances(["has_liquid(pot)", "inside(ladle,pot)", "has_water( cup )"]) == {
         "cup": ["water"], "pot": ["liquid"]}
+
+
+def test_mocap_poses_are_decimated_to_the_view_rate(tmp_path, capsys):
+    entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", 0, 0)]
+    for i in range(240):  # one second of 240 Hz mocap, the pot sliding along x
+        t = SEC + i * SEC // 240
+        body = m.RigidBody(name="pot", id=2, pose=m.Pose(position=(2.0 + 0.001 * i, 1.0, 0.0)))
+        entries.append((m.MOCAP_FRAME.key, m.MocapFrame(frame=i, bodies=[body]), "mocap", t, t))
+    log = write_log(tmp_path / "mocap.mcap", entries)
+    out = tmp_path / "mocap.rrd"
+    assert main(["view", str(log), "--save", str(out), "--rate-hz", "30"]) == 0, capsys.readouterr().err
+    poses = _values(_columns(out)["/world/objects/pot"], "translation")
+    assert 25 <= len(poses) - 1 <= 35  # the scene pose, then about 30 of the 240 frames
+    assert poses[-1][0][0] > 2.2
