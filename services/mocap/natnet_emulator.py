@@ -97,9 +97,26 @@ def load_pose_script(path: str | Path) -> PoseScript:
         raise PoseScriptError(f"{path}: cannot read: {exc.strerror or exc}") from None
     try:
         script = msgspec.json.decode(raw, type=ScriptFile)
-    except (msgspec.ValidationError, msgspec.DecodeError) as exc:
+    except msgspec.ValidationError as exc:  # (a DecodeError subclass: catch it first)
+        raise PoseScriptError(f"{path}: {_name_the_body(raw) or exc}") from None
+    except msgspec.DecodeError as exc:
         raise PoseScriptError(f"{path}: {exc}") from None
     return script_from_struct(script, str(path))
+
+
+def _name_the_body(raw: bytes) -> str | None:
+    """msgspec writes a dict key as `[...]`; find the bad body again so the message can name it."""
+    try:
+        frames = msgspec.json.decode(raw).get("frames", [])
+        for i, frame in enumerate(frames):
+            for name, body in (frame.get("bodies") or {}).items():
+                try:
+                    msgspec.convert(body, ScriptBody)
+                except msgspec.ValidationError as exc:
+                    return str(exc).replace("`$", f"`$.frames[{i}].bodies.{name}")
+    except (AttributeError, TypeError, msgspec.DecodeError):
+        return None
+    return None
 
 
 def script_from_frames(frames: Iterable[Frame]) -> PoseScript:

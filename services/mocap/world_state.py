@@ -85,9 +85,12 @@ class WorldStateEstimator:
                  gripper: f.GripperFn | None | Callable[[], f.GripperFn | None] = default_gripper) -> None:
         self.scene = scene
         self.t = thresholds or Thresholds()
-        self.gripper = gripper() if gripper is default_gripper else gripper  # type: ignore[operator]
-        if self.gripper is None:
-            log.warning("services.motion.stretch not available: robot_at facts only while holding a tool")
+        if gripper is default_gripper:
+            self.gripper = default_gripper()
+            if self.gripper is None:
+                log.warning("services.motion.stretch not available: robot_at facts only while holding a tool")
+        else:
+            self.gripper = gripper  # type: ignore[assignment]
         self.names = sorted(o.name for o in scene.objects)
         self.poses: dict[str, m.Pose] = {o.name: scene_pose(o) for o in scene.objects}
         self.last_seen_ns: dict[str, int] = {}

@@ -1,0 +1,194 @@
+"""NatNet: the emulator's packets decoded by the third-party natnet client, and the source on top of it."""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+import time
+
+import natnet
+import pytest
+
+from services.bus import messages as m
+from services.mocap import natnet_protocol as proto
+from services.mocap.frame_filter import TRUNCATED_PACKET
+from services.mocap.natnet_emulator import (
+    EmulatorOptions,
+    NatNetEmulator,
+    PoseScriptError,
+    ScriptBody,
+    ScriptFile,
+    ScriptFrame,
+    load_pose_script,
+    script_from_struct,
+)
+from services.mocap.natnet_source import (
+    MappingError,
+    NatNetOptions,
+    NatNetSource,
+    load_map_file,
+    parse_map_items,
+)
+from services.mocap.pipeline import MocapPipeline
+from tests.fakebus import FakeBus
+from tests.mocap.scenes import demo2
+
+TIMEOUT_S = 10.0
+YAW = math.radians(30)
+LADLE_Q = (0.0, 0.0, math.sin(YAW / 2), math.cos(YAW / 2))
+
+SCRIPT = ScriptFile(frames=[
+    ScriptFrame(t_s=0.0, bodies={"Ladle_RB": ScriptBody(position=(0.95, 0.5, 0.8), orientation=LADLE_Q),
+                                 "stretch": ScriptBody(position=(0.1, -0.2, 0.0)),
+                                 "Pot_RB": ScriptBody(position=(1.0, 0.5, 0.75)),
+                                 "Bowl_RB": ScriptBody(position=(0.0, 0.0, 0.0), tracked=False)}),
+])
+
+
+def wait_until(predicate, timeout_s: float = TIMEOUT_S) -> bool:
+    """Poll ``predicate`` until true or timeout (events come from sockets, not from us)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def emulator(version=(4, 1), rate_hz=240.0, **kw) -> NatNetEmulator:
+    return NatNetEmulator(script_from_struct(SCRIPT), EmulatorOptions(command_port=0, version=version,
+                                                                      rate_hz=rate_hz, **kw))
+
+
+@pytest.mark.parametrize("version", proto.SUPPORTED_VERSIONS, ids=lambda v: f"natnet{v[0]}.{v[1]}")
+def test_third_party_client_decodes_emulator(version):
+    with emulator(version) as server:
+        frames, descriptions = [], []
+        client = natnet.NatNetClient(server_ip_address="127.0.0.1", local_ip_address="127.0.0.1",
+                                     command_port=server.command_port, use_multicast=False)
+        client.on_data_frame_received_event.handlers.append(frames.append)
+        client.on_data_description_received_event.handlers.append(descriptions.append)
+        with client:
+            assert client.server_info.nat_net_protocol_version == natnet.Version(*version, 0, 0)
+            client.request_modeldef()
+
+            def enough() -> bool:
+                client.update_sync()
+                return len(frames) >= 10 and bool(descriptions)
+
+            assert wait_until(enough)
+    names = {rb.id_num: rb.name for rb in descriptions[0].rigid_bodies}
+    assert sorted(names.values()) == ["Bowl_RB", "Ladle_RB", "Pot_RB", "stretch"]
+    numbers = [f.prefix.frame_number for f in frames]
+    assert numbers == sorted(numbers) and len(set(numbers)) == len(numbers)
+    last = frames[-1]
+    assert last.suffix.timestamp == pytest.approx(last.prefix.frame_number / 240.0)
+    bodies = {names[rb.id_num]: rb for rb in last.rigid_bodies}
+    assert bodies["Ladle_RB"].pos == pytest.approx((0.95, 0.5, 0.8), abs=1e-6)
+    assert bodies["Ladle_RB"].rot == pytest.approx(LADLE_Q, abs=1e-6)
+    assert bodies["Ladle_RB"].tracking_valid is True
+    assert bodies["Bowl_RB"].tracking_valid is False
+
+
+def run_source(options: NatNetOptions, sink, stop: threading.Event) -> tuple[NatNetSource, threading.Thread]:
+    source = NatNetSource(options)
+    thread = threading.Thread(target=source.run, args=(sink, stop, time.monotonic_ns), daemon=True)
+    thread.start()
+    return source, thread
+
+
+def test_source_names_bodies_by_model_definition_and_map():
+    frames = []
+    stop = threading.Event()
+    with emulator() as server:
+        options = NatNetOptions(command_port=server.command_port,
+                                mapping=parse_map_items(["Ladle_RB=ladle", "Pot_RB=pot", "Bowl_RB=bowl"]))
+        _, thread = run_source(options, frames.append, stop)
+        try:
+            assert wait_until(lambda: len(frames) >= 20)
+        finally:
+            stop.set()
+            thread.join(5)
+    last = {b.name: b for b in frames[-1].bodies}
+    assert sorted(last) == ["bowl", "ladle", "pot", "stretch"]
+    assert last["ladle"].pose.position == pytest.approx((0.95, 0.5, 0.8), abs=1e-6)
+    assert last["ladle"].pose.orientation == pytest.approx(LADLE_Q, abs=1e-6)
+    assert last["bowl"].tracked is False
+    gaps = [b.stamp_ns - a.stamp_ns for a, b in zip(frames, frames[1:], strict=False)]
+    assert all(g > 0 for g in gaps)
+
+
+def test_truncated_packets_are_counted_and_the_stream_goes_on():
+    frames = []
+    stop = threading.Event()
+    with emulator(rate_hz=100.0) as server:
+        source, thread = run_source(NatNetOptions(command_port=server.command_port), frames.append, stop)
+        try:
+            assert wait_until(lambda: len(frames) >= 5)
+            whole = proto.frame_of_data(7, [proto.BodySample(1, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))], 0.1,
+                                        (4, 1))
+            for cut in (6, 20, 40, len(whole) - 30):
+                # a consistent header over a short payload, as a cut datagram would look
+                server.send_raw(struct.pack("<HH", proto.NAT_FRAMEOFDATA, cut - 4) + whole[4:cut])
+            assert wait_until(lambda: source.drops.snapshot().get(TRUNCATED_PACKET, 0) == 4)
+            seen = len(frames)
+            assert wait_until(lambda: len(frames) >= seen + 5)
+        finally:
+            stop.set()
+            thread.join(5)
+
+
+def test_frames_before_model_definitions_are_dropped_until_they_arrive():
+    frames = []
+    stop = threading.Event()
+    with emulator() as server:
+        source, thread = run_source(NatNetOptions(command_port=server.command_port), frames.append, stop)
+        try:
+            assert wait_until(lambda: len(frames) >= 3)
+        finally:
+            stop.set()
+            thread.join(5)
+        # the source asked for model definitions; frames racing ahead of them are counted, never misnamed
+        assert server.requests.get(proto.NAT_REQUEST_MODELDEF, 0) >= 1
+    assert all(b.name in {"Ladle_RB", "Pot_RB", "Bowl_RB", "stretch"} for f in frames for b in f.bodies)
+
+
+def test_mocap_pipeline_publishes_natnet_poses_under_scene_names():
+    bus = FakeBus("mocap")
+    pipeline = MocapPipeline(bus, demo2(), gripper=None)
+    stop = threading.Event()
+    with emulator() as server:
+        options = NatNetOptions(command_port=server.command_port,
+                                mapping={"Ladle_RB": "ladle", "Pot_RB": "pot", "Bowl_RB": "bowl"})
+        _, thread = run_source(options, pipeline.on_frame, stop)
+        try:
+            assert wait_until(lambda: len(bus.of(m.MOCAP_FRAME)) >= 10 and bus.of(m.WORLD_STATE))
+        finally:
+            stop.set()
+            thread.join(5)
+    frame = bus.of(m.MOCAP_FRAME)[-1]
+    tracked = sorted((b.name, *b.pose.position) for b in frame.bodies if b.tracked)
+    expected = [("ladle", 0.95, 0.5, 0.8), ("pot", 1.0, 0.5, 0.75), ("stretch", 0.1, -0.2, 0.0)]
+    assert [t[0] for t in tracked] == [e[0] for e in expected]
+    for got, want in zip(tracked, expected, strict=True):
+        assert got[1:] == pytest.approx(want[1:], abs=1e-6)
+    state = bus.of(m.WORLD_STATE)[-1]
+    assert state.robot.x == pytest.approx(0.1, abs=1e-6) and state.robot.y == pytest.approx(-0.2, abs=1e-6)
+    assert "inside(ladle,pot)" in state.facts and "has_liquid(ladle)" in state.facts
+
+
+def test_mapping_and_script_errors_name_what_is_wrong(tmp_path):
+    with pytest.raises(MappingError, match="expected BODY=OBJECT"):
+        parse_map_items(["Ladle_RB"])
+    bad_map = tmp_path / "map.json"
+    bad_map.write_text('{"map": {"Ladle_RB": 3}}')
+    with pytest.raises(MappingError, match=r"\$\.map"):
+        load_map_file(bad_map)
+    good_map = tmp_path / "good.json"
+    good_map.write_text('{"map": {"Ladle_RB": "ladle"}}')
+    assert load_map_file(good_map) == {"Ladle_RB": "ladle"}
+    script = tmp_path / "poses.json"
+    script.write_text('{"frames": [{"t_s": 0, "bodies": {"ladle": {"position": [1, 2]}}}]}')
+    with pytest.raises(PoseScriptError, match=r"poses.json.*\$\.frames\[0\]\.bodies\.ladle\.position"):
+        load_pose_script(script)
