@@ -10,6 +10,7 @@ import argparse
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 from services.bus import messages as m
@@ -33,9 +34,11 @@ def open_bus(service: str, args: argparse.Namespace, *, clock: Clock | None = No
 
 
 def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, threading.Event], None], *,
-                clock: Clock | None = None, follow_sim_clock: bool = True) -> int:
+                clock: Clock | None = None, follow_sim_clock: bool = True, linger_s: float = 0.0) -> int:
     """Open the bus, call ``setup(bus, stop)``, declare health and block until SIGINT/SIGTERM or ``stop``.
 
+    linger_s: keep the subscriptions open this long after the stop (the recorder uses it to
+    catch messages still in flight when everything is stopped at once).
     Returns the process exit code: 0 on a clean stop, 2 on bad bus flags.
     """
     try:
@@ -56,6 +59,8 @@ def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, th
             if total != last_total:
                 bus.publish_drops()
                 last_total = total
+        if linger_s > 0:
+            time.sleep(linger_s)
     finally:
         bus.close()
     return 0

@@ -25,6 +25,8 @@ from services.recorder.episode_writer import EpisodeWriter, RecorderStats
 
 SERVICE = "recorder"
 FLUSH_PERIOD_S = 0.5
+LINGER_S = 0.3
+"""After SIGINT/SIGTERM, keep receiving this long: what others sent just before the stop."""
 RECORD_KEY_EXPR = f"{m.ROOT}/**"
 
 _Sample = tuple[str, bytes, bytes | None, int]
@@ -103,7 +105,7 @@ def run_record(args: argparse.Namespace) -> int:
 
     print(f"tamp record: writing {out}", file=sys.stderr)
     try:
-        code = run_service(SERVICE, args, setup, follow_sim_clock=False)
+        code = run_service(SERVICE, args, setup, follow_sim_clock=False, linger_s=LINGER_S)
     except zenoh.ZError as exc:
         print(f"tamp record: cannot open the bus: {exc}", file=sys.stderr)
         code = 2
