@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,6 +15,7 @@ from services.scene.load import scene_from_dict
 from services.scene.model import Scene
 
 DT_S = 0.02
+REPO = Path(__file__).resolve().parents[2]
 
 
 def kitchen_dict(**sim: Any) -> dict[str, Any]:
