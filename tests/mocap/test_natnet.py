@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import socket
 import struct
 import threading
 import time
@@ -98,11 +99,19 @@ def run_source(options: NatNetOptions, sink, stop: threading.Event) -> tuple[Nat
     return source, thread
 
 
-def test_source_names_bodies_by_model_definition_and_map():
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("multicast", [False, True], ids=["unicast", "multicast"])
+def test_source_names_bodies_by_model_definition_and_map(multicast):
     frames = []
     stop = threading.Event()
-    with emulator() as server:
-        options = NatNetOptions(command_port=server.command_port,
+    data_port = free_udp_port()
+    with emulator(multicast=multicast, data_port=data_port) as server:
+        options = NatNetOptions(command_port=server.command_port, data_port=data_port, multicast=multicast,
                                 mapping=parse_map_items(["Ladle_RB=ladle", "Pot_RB=pot", "Bowl_RB=bowl"]))
         _, thread = run_source(options, frames.append, stop)
         try:
