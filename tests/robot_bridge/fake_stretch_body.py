@@ -19,12 +19,16 @@ BASE_RATE_RAD_S = 1.9
 class FakeStretch:
     """Records calls as (name, args...) tuples; ``violations`` lists out-of-unit or out-of-range calls."""
 
-    def __init__(self, slide_m_per_rad: float = 0.0, gripper_stops_at_pct: float | None = None) -> None:
+    def __init__(self, slide_m_per_rad: float = 0.0, gripper_stops_at_pct: float | None = None,
+                 lag_polls: int = 0) -> None:
         self.calls: list[tuple[Any, ...]] = []
         self.violations: list[str] = []
         self.x = self.y = self.theta = 0.0
         self.lift_m, self.arm_m, self.gripper_pct = 0.2, 0.0, 50.0
         self._pending: list[tuple[str, float]] = []
+        self._in_flight: list[tuple[str, float]] = []
+        self.lag_polls = lag_polls
+        self._countdown = 0
         self.slide_m_per_rad = slide_m_per_rad
         self.gripper_stops_at_pct = gripper_stops_at_pct
         self.started = self.stopped = False
@@ -45,7 +49,15 @@ class FakeStretch:
 
     def push_command(self) -> None:
         self.calls.append(("push_command",))
-        for what, value in self._pending:
+        self._in_flight += self._pending
+        self._pending = []
+        self._countdown = self.lag_polls
+        if not self.lag_polls:
+            self._arrive()
+
+    def _arrive(self) -> None:
+        """The pushed motions finish."""
+        for what, value in self._in_flight:
             if what == "translate":
                 self.x += value * math.cos(self.theta)
                 self.y += value * math.sin(self.theta)
@@ -61,9 +73,13 @@ class FakeStretch:
             elif what == "gripper":
                 stop = self.gripper_stops_at_pct
                 self.gripper_pct = max(value, stop) if stop is not None else value
-        self._pending.clear()
+        self._in_flight = []
 
     def get_status(self) -> dict[str, Any]:
+        if self._in_flight:
+            self._countdown -= 1
+            if self._countdown <= 0:
+                self._arrive()
         return {"base": {"x": self.x, "y": self.y, "theta": self.theta},
                 "lift": {"pos": self.lift_m}, "arm": {"pos": self.arm_m},
                 "end_of_arm": {"stretch_gripper": {"pos_pct": self.gripper_pct}}}

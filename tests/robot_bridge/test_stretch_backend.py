@@ -95,7 +95,7 @@ def test_grip_squeezes_to_the_objects_width_and_holds_it():
 
 
 def test_stop_zeroes_the_base_and_holds_the_joints():
-    backend, robot = stretch()
+    backend, robot = stretch(lag_polls=50)  # motions take a while
     cmd = m.RobotCommand(command_id="c", kind="trajectory", trajectory=m.Trajectory(arm=[(0.9, 0.3)]))
     backend.execute(cmd)
     backend.step(DT_S)
