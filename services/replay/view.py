@@ -11,6 +11,7 @@ Poses are sampled at ``--rate-hz`` (30 Hz), not at the mocap's 240 Hz.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +65,7 @@ class EpisodeView:
     status: m.EpisodeStatus | None = None
     filled: dict[str, list[str]] = field(default_factory=dict)
     held: str | None = None
+    skipped: int = 0
     _last_pose_ns: dict[str, int] = field(default_factory=dict)
     _meshes: dict[str, Any] = field(default_factory=dict)
 
@@ -305,7 +307,12 @@ def build_view(messages: list[LoggedMessage], rec: rr.RecordingStream, rate_hz: 
     """Log every message of an episode into ``rec``."""
     view = EpisodeView(rec=rec, rate_hz=rate_hz)
     for logged in messages:
-        view.add(logged)
+        try:
+            view.add(logged)
+        except Exception as exc:  # one odd message must not cost the whole view
+            view.skipped += 1
+            rec.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: not shown ({exc})",
+                                            level=rr.TextLogLevel.WARN))
     return view
 
 
@@ -322,9 +329,16 @@ def run_view(args: argparse.Namespace) -> int:
     messages, _ = loaded
     if args.web:
         args.serve = True
+    wants_window = not (args.save or args.serve or args.connect or args.stdout or args.headless)
+    if wants_window and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("tamp view: no display to open the viewer on; use --save OUT.rrd, --web or --connect",
+              file=sys.stderr)
+        return 2
     rec = rr.script_setup(args, APP_ID, default_blueprint=blueprint())
-    build_view(messages, rec, rate_hz=args.rate_hz)
+    view = build_view(messages, rec, rate_hz=args.rate_hz)
     rec.flush()
+    if view.skipped:
+        print(f"tamp view: {view.skipped} messages could not be shown (see logs/view)", file=sys.stderr)
     if args.save:
         rec.disconnect()
         print(f"tamp view: wrote {args.save} ({len(messages)} messages)", file=sys.stderr)

@@ -146,3 +146,16 @@ def test_mocap_poses_are_decimated_to_the_view_rate(tmp_path, capsys):
     poses = _values(_columns(out)["/world/objects/pot"], "translation")
     assert 25 <= len(poses) - 1 <= 35  # the scene pose, then about 30 of the 240 frames
     assert poses[-1][0][0] > 2.2
+
+
+def test_invalid_scene_is_reported_in_the_view_not_a_crash(tmp_path, capsys):
+    state = m.RobotState(base=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState())
+    bad = m.SceneMsg(episode_id="e", scene={"name": "x", "objects": "not a list"})
+    log = write_log(tmp_path / "bad_scene.mcap", [
+        (m.SCENE.key, bad, "planner", 0, 0),
+        (m.ROBOT_STATE.key, state, "bridge", 1, 1)])
+    out = tmp_path / "bad.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0
+    entities = _columns(out)
+    assert "not a valid scene" in " ".join(str(v) for v in _instances(entities["/logs/view"], "text"))
+    assert "/world/robot" in entities
