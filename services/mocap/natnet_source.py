@@ -16,6 +16,7 @@ import logging
 import select
 import struct
 import threading
+import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,6 +37,9 @@ PARSE_ERRORS = (struct.error, natnet.NatNetError, UnicodeDecodeError, ValueError
 RESTART_JUMP_S = 1.0
 """A Motive timestamp this far backwards means Motive restarted: re-anchor rather than drop forever."""
 
+
+SILENCE_RECONNECT_S = 3.0
+"""With no packet for this long the server is presumed gone (Motive restarted): connect again."""
 
 MODELDEF_RETRY_NS = 500_000_000
 """How often to ask again for model definitions while frames name unknown ids."""
@@ -95,6 +99,7 @@ class NatNetDecoder:
         self.names: dict[int, str] = {}
         self._anchor: tuple[float, int] | None = None
         self._last_ts: float | None = None
+        self._last_number: int | None = None
 
     def on_descriptions(self, desc: natnet.DataDescriptions) -> None:
         """Learn the id -> name table from Motive's model definitions."""
@@ -110,7 +115,16 @@ class NatNetDecoder:
         return host0 + round((timestamp_s - ts0) * 1e9)
 
     def frame(self, data: natnet.DataFrame, host_now_ns: int) -> tuple[Frame | None, bool]:
-        """(the frame, whether model definitions must be requested again)."""
+        """(the frame, whether model definitions must be requested again).
+
+        A frame number going backwards means Motive restarted (or another take began):
+        its ids may name other bodies now, so frames wait for fresh model definitions.
+        """
+        number = data.prefix.frame_number
+        if self._last_number is not None and number < self._last_number:
+            self.names = {}
+            self._anchor = None
+        self._last_number = number
         if not self.names:
             self.drops.count(NO_MODEL_DEFINITION)
             return None, True
@@ -130,7 +144,7 @@ class NatNetDecoder:
                 error_m=float(rb.marker_error or 0.0)))
         stale = stale or bool(data.suffix.tracked_models_changed)
         stamp = self.stamp_ns(float(data.suffix.timestamp), host_now_ns)
-        return Frame(stamp_ns=stamp, number=data.prefix.frame_number, bodies=bodies), stale
+        return Frame(stamp_ns=stamp, number=number, bodies=bodies), stale
 
 
 class NatNetSource:
@@ -178,11 +192,18 @@ class NatNetSource:
         sockets = [s for s in (getattr(client, "_NatNetClient__data_socket", None),
                                getattr(client, "_NatNetClient__command_socket", None)) if s is not None]
         last_request_ns = now_ns()
+        last_packet_s = time.monotonic()
         while not stop.is_set():
             if sockets:
-                select.select(sockets, [], [], 0.1)
+                readable, _, _ = select.select(sockets, [], [], 0.1)
             else:
+                readable = sockets
                 stop.wait(0.002)
+            if readable:
+                last_packet_s = time.monotonic()
+            elif time.monotonic() - last_packet_s > SILENCE_RECONNECT_S:
+                log.warning("natnet: no packets for %.0f s; reconnecting", SILENCE_RECONNECT_S)
+                return
             try:
                 client.update_sync()
             except PARSE_ERRORS as exc:

@@ -57,10 +57,13 @@ class MocapPipeline:
         """Start estimating a (new) scene: only its objects and the robot pass the filter."""
         with self._lock:
             self.filter.set_known_bodies([o.name for o in scene.objects] + [ROBOT_BODY])
+            previous = self.estimator
             if self._gripper == "default":
                 self.estimator = WorldStateEstimator(scene, self.thresholds)
             else:
                 self.estimator = WorldStateEstimator(scene, self.thresholds, gripper=self._gripper)
+            if previous is not None:  # revisions never go back, so "newer" stays meaningful to the planner
+                self.estimator.revision = previous.revision
 
     def on_frame(self, frame: Frame) -> None:
         """A frame from the source."""

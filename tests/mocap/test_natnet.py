@@ -148,6 +148,28 @@ def test_truncated_packets_are_counted_and_the_stream_goes_on():
             thread.join(5)
 
 
+def test_source_reconnects_when_the_server_restarts():
+    frames = []
+    stop = threading.Event()
+    first = emulator().start()
+    port = first.command_port
+    source, thread = run_source(NatNetOptions(command_port=port), frames.append, stop)
+    try:
+        assert wait_until(lambda: len(frames) >= 5)
+        first.stop()
+        there = {"Ladle_RB": ScriptBody(position=(2.0, 2.0, 2.0))}
+        moved = ScriptFile(frames=[ScriptFrame(t_s=0.0, bodies=there)])
+        with NatNetEmulator(script_from_struct(moved), EmulatorOptions(command_port=port)):
+            # the new server numbers its bodies differently (Ladle_RB is id 1, was 2): names must follow
+            assert wait_until(lambda: frames[-1].bodies[0].pose.position == (2.0, 2.0, 2.0), timeout_s=15)
+        named = {b.name for f in frames for b in f.bodies if b.pose.position == (2.0, 2.0, 2.0)}
+        assert named == {"Ladle_RB"}
+    finally:
+        stop.set()
+        thread.join(5)
+        first.stop()
+
+
 def test_frames_before_model_definitions_are_dropped_until_they_arrive():
     frames = []
     stop = threading.Event()
