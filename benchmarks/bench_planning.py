@@ -7,6 +7,9 @@ Rows {name, value, unit, baseline, ratio}: for demo 1 the baseline is one cold
 warm, higher is better); the scaling rows have no baseline. Generated scenes
 have N objects in thirds of tools (carryable), sources (have the affordance,
 too heavy) and receivers, over four affordance kinds, one affordance each.
+The planner drops objects whose affordances the goal does not mention
+(``problem_pddl(prune=True)``, what ``Planner`` does); the largest size is also
+measured without that pruning.
 """
 
 from __future__ import annotations
@@ -80,14 +83,17 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         cold = _median_time(lambda: solve_cold_cli(d, p), 3 if quick else 7)
     rows = [{"name": "demo1 plan (warm solver)", "value": warm * 1000, "unit": "ms",
              "baseline": cold * 1000, "ratio": cold / warm}]
-    for n in (5, 10, 20) if quick else (5, 10, 20, 50, 100):
-        s = generated_scene(n)
-        dom, prob = domain_pddl(s), problem_pddl(s)
-        result = solver.solve(dom, prob)
-        assert result.status == "solved", result.reason
-        t = _median_time(lambda dom=dom, prob=prob: solver.solve(dom, prob), 1 if n >= 50 else 3)
-        rows.append({"name": f"plan {n} objects ({len(result.plan)} steps)", "value": t * 1000, "unit": "ms",
-                     "baseline": None, "ratio": None})
+    sizes = (5, 10, 20) if quick else (5, 10, 20, 50, 100)
+    for prune in (True, False):
+        for n in sizes if prune else sizes[-1:]:
+            s = generated_scene(n)
+            dom, prob = domain_pddl(s), problem_pddl(s, prune=prune)
+            result = solver.solve(dom, prob)
+            assert result.status == "solved", result.reason
+            t = _median_time(lambda dom=dom, prob=prob: solver.solve(dom, prob), 1 if n >= 50 else 3)
+            label = f"plan {n} objects" + ("" if prune else ", no pruning")
+            rows.append({"name": f"{label} ({len(result.plan)} steps)", "value": t * 1000, "unit": "ms",
+                         "baseline": None, "ratio": None})
     return rows
 
 

@@ -45,6 +45,23 @@ def planning_objects(scene: Scene) -> list[str]:
     return sorted(obj.name for obj in scene.objects if obj.affordances)
 
 
+def relevant_objects(scene: Scene, state: SymbolicState) -> list[str]:
+    """Planning objects that can matter for the goal, sorted.
+
+    Steps only change has_<a> facts of the affordance a they name, so an object
+    none of whose affordances the goal mentions can only add steps to a plan -
+    unless the goal names it, or the robot is at it or holds it. Dropping the
+    others keeps every optimal plan and shrinks grounding (quadratic in objects).
+    """
+    kinds = {lit.affordance for lit in (parse_goal(t) for t in scene.task.goal) if lit.affordance}
+    named = {arg for t in scene.task.goal for arg in parse_goal(t).args}
+    keep = named | {state.at[0]} | ({state.held} if state.held else set())
+    return sorted(
+        obj.name for obj in scene.objects
+        if obj.affordances and (obj.name in keep or any(a.name in kinds for a in obj.affordances))
+    )
+
+
 def location_count(scene: Scene) -> int:
     """How many loc<k> symbols the problem needs (at least 1, for idle)."""
     return max([1, *(len(obj.affordances) for obj in scene.objects)])
@@ -128,14 +145,17 @@ def _cease_action(a: str) -> str:
 
 
 def problem_facts(scene: Scene, state: SymbolicState | None = None,
-                  extra_disable: Iterable[tuple[str, str]] = ()) -> list[str]:
-    """The initial facts of the problem as PDDL atoms "(pred a b)", sorted, without duplicates."""
+                  extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False) -> list[str]:
+    """The initial facts of the problem as PDDL atoms "(pred a b)", sorted, without duplicates.
+
+    prune: leave out objects irrelevant to the goal (see :func:`relevant_objects`).
+    """
     state = state if state is not None else initial_state(scene)
-    objects = set(planning_objects(scene)) | {IDLE}
+    objects = set(relevant_objects(scene, state) if prune else planning_objects(scene)) | {IDLE}
     can_carry = derive_can_carry(scene)
     facts: set[tuple[str, ...]] = {("has_loc", IDLE, loc_name(1)), ("at", *state.at)}
     for obj in scene.objects:
-        if not obj.affordances:
+        if obj.name not in objects:
             continue
         if can_carry.get(obj.name):
             facts.add(("can_carry", obj.name))
@@ -159,9 +179,13 @@ def problem_facts(scene: Scene, state: SymbolicState | None = None,
 
 
 def problem_pddl(scene: Scene, state: SymbolicState | None = None,
-                 extra_disable: Iterable[tuple[str, str]] = ()) -> str:
-    """The problem: objects, initial state (from ``state`` or the scene), goal, minimise total-cost."""
-    objects = planning_objects(scene)
+                 extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False) -> str:
+    """The problem: objects, initial state (from ``state`` or the scene), goal, minimise total-cost.
+
+    prune: leave out objects irrelevant to the goal (same optimal plans, faster grounding).
+    """
+    state = state if state is not None else initial_state(scene)
+    objects = relevant_objects(scene, state) if prune else planning_objects(scene)
     locs = [loc_name(k) for k in range(1, location_count(scene) + 1)]
     goal = [parse_goal(text).pddl() for text in scene.task.goal]
     lines = [
@@ -176,7 +200,7 @@ def problem_pddl(scene: Scene, state: SymbolicState | None = None,
         "  )",
         "  (:init",
         "    (= (total-cost) 0)",
-        *(f"    {f}" for f in problem_facts(scene, state, extra_disable)),
+        *(f"    {f}" for f in problem_facts(scene, state, extra_disable, prune)),
         "  )",
         "  (:goal (and",
         *(f"    {g}" for g in goal),

@@ -33,8 +33,9 @@ class PlanProblem:
 class Planner:
     """Holds the warm solver; plans a scene from a symbolic state with extra man_disable pairs."""
 
-    def __init__(self, solver: WarmSolver | None = None) -> None:
+    def __init__(self, solver: WarmSolver | None = None, prune: bool = True) -> None:
         self.solver = solver or default_solver()
+        self.prune = prune
         self.last_problem: PlanProblem | None = None
 
     def plan_from_state(self, scene: Scene, state: SymbolicState | None = None,
@@ -42,7 +43,7 @@ class Planner:
         """The optimal plan from ``state`` (None: the scene's initial state), or infeasible with a reason."""
         state = state if state is not None else initial_state(scene)
         disabled = sorted(set(disabled))
-        domain, problem = domain_pddl(scene), problem_pddl(scene, state, disabled)
+        domain, problem = domain_pddl(scene), problem_pddl(scene, state, disabled, prune=self.prune)
         self.last_problem = PlanProblem(domain, problem)
         reason = goal_precheck(scene)
         if reason:

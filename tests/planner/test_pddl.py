@@ -235,3 +235,16 @@ def test_object_order_in_file_does_not_change_plan(edited) -> None:
     b = edited("soup_and_sugar", lambda d: d["objects"].reverse())
     assert problem_pddl(a) == problem_pddl(b)
     assert plan_from_state(a).plan == plan_from_state(b).plan
+
+
+def test_pruning_drops_irrelevant_objects_and_keeps_plan(edited) -> None:
+    s = edited(
+        "soup_and_sugar", lambda d: d["task"].update(goal=["has_liquid(bowl)", "not is_robot_carrying"])
+    )
+    full, pruned = problem_pddl(s), problem_pddl(s, prune=True)
+    assert "spoon" in full and "spoon" not in pruned and "sugar_jar" not in pruned and "mug" not in pruned
+    assert solve(domain_pddl(s), full).plan == solve(domain_pddl(s), pruned).plan
+    # the object the robot holds is never pruned, even with an unrelated affordance
+    state = initial_state(s)
+    state.held, state.held_loc = "spoon", "loc1"
+    assert "spoon" in problem_pddl(s, state, prune=True)
