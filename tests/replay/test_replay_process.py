@@ -8,8 +8,8 @@ import time
 
 from services.bus import messages as m
 from services.bus.session import parse_attachment
-from services.recorder.logfile import LogReader
-from tests.recorder.harness import client_bus, router, tamp, wait_until
+from services.recorder.logfile import LogReader, read_messages
+from tests.recorder.harness import client_bus, router, start_recorder, stop, tamp, wait_until
 from tests.replay.logs import SEC, write_log
 
 N = 9
@@ -118,3 +118,22 @@ def test_truncated_log_plays_what_is_readable_and_says_so(tmp_path):
     assert proc.returncode == 2
     assert 0 < len(got) < 2 * N
     assert "ends early" in err and "using what was readable" in err and "Traceback" not in err
+
+
+def test_recording_a_replay_gives_the_same_messages(tmp_path):
+    log = _log(tmp_path)
+    again = tmp_path / "again.mcap"
+    with router() as endpoint, client_bus("probe", endpoint) as probe:
+        recorder = start_recorder(endpoint, again, probe)
+        proc = tamp("replay", str(log), "-e", endpoint, "--rate", "0", "-q")
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 0, err
+        assert wait_until(lambda: sum(1 for _ in read_messages(again)) >= 2 * N, timeout_s=10)
+        code, err = stop(recorder)
+    assert code == 0, err
+
+    def essence(path):
+        return [(x.topic, x.sender, x.seq, x.publish_time_ns, x.data)
+                for x in read_messages(path, tolerant=False) if x.sender != "recorder"]  # its own drop report
+
+    assert essence(again) == essence(log)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import pytest
@@ -13,7 +12,8 @@ from services.cli import main
 from services.recorder.logfile import read_messages
 from services.replay import verify
 from services.replay.verify import first_difference, verify_messages
-from tests.replay.logs import motion_log, toy_motion_reply
+from tests.recorder.harness import REPO
+from tests.replay.logs import SEC, motion_log, toy_motion_reply, write_log
 
 
 def _toy(reply: m.MotionReply, context: verify.VerifyContext) -> m.MotionReply:
@@ -97,22 +97,44 @@ def test_crashing_verifier_is_a_difference_not_a_crash(tmp_path, monkeypatch):
     assert report.different == 2 and "ZeroDivisionError" in report.differences[0].recomputed
 
 
-def test_motion_verifier_uses_plan_motion(tmp_path, capsys):
-    """With services.motion present, replies made by plan_motion verify; without, verify says why."""
-    if importlib.util.find_spec("services.motion.primitives") is None:
-        log = motion_log(tmp_path / "m.mcap", n=2)
-        assert main(["replay", str(log), "--verify"]) == 1
-        assert "plan_motion is not importable" in capsys.readouterr().err
-        return
+def _real_motion_log(path, *, alter: bool = False):
+    """Requests on a real scene answered by the real plan_motion (one reply changed if alter)."""
     from services.motion.primitives import plan_motion
+    from services.scene.load import load_scene, scene_to_dict
 
-    log = motion_log(tmp_path / "m.mcap", n=3, make_reply=_with_request(plan_motion))
-    assert main(["replay", str(log), "--verify"]) == 0, capsys.readouterr()
+    scene = load_scene(REPO / "scenes" / "soup_demo1.json")
+    robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
+    arm = m.ArmState()
+    entries = []
+    steps = ["gofromto idle loc1 ladle loc1", "gofromto idle loc1 ladle loc1", "grip ladle loc1"]
+    for i, step in enumerate(steps):
+        world = m.MotionWorld(scene=scene_to_dict(scene), robot=robot, arm=arm, objects=[])
+        request = m.MotionRequest(request_id=f"r{i}", step=step, mode="simulate", seed=i, world=world)
+        reply = plan_motion(request)
+        if i == 0:
+            assert reply.feasible, reply.reason  # the next requests start where this one ends
+            robot, arm = reply.end_robot, reply.end_arm
+        if alter and i == 0:
+            reply.end_robot = m.BaseState(reply.end_robot.x, reply.end_robot.y + 0.001, reply.end_robot.theta)
+        entries.append((m.MOTION_REQUEST.key, request, "planner", i * SEC, i * SEC))
+        entries.append((m.MOTION_REPLY.key, reply, "motion", i * SEC + 1, i * SEC + 1))
+    return write_log(path, entries)
 
 
-def _with_request(plan):
-    def make(request):
-        reply = plan(request)
-        reply.request = request
-        return reply
-    return make
+def test_motion_replies_of_plan_motion_verify(tmp_path, capsys):
+    assert main(["replay", str(_real_motion_log(tmp_path / "m.mcap")), "--verify"]) == 0, capsys.readouterr()
+    assert "compared 3, identical 3, different 0" in capsys.readouterr().out
+
+
+def test_altered_plan_motion_reply_fails(tmp_path, capsys):
+    assert main(["replay", str(_real_motion_log(tmp_path / "m.mcap", alter=True)), "--verify"]) == 1
+    out = capsys.readouterr().out
+    assert "compared 3, identical 2, different 1" in out and "$.end_robot.y" in out
+
+
+def test_missing_motion_package_is_reported(tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "services.motion.primitives", None)  # import now fails
+    assert main(["replay", str(motion_log(tmp_path / "m.mcap", n=2)), "--verify"]) == 1
+    assert "plan_motion is not importable" in capsys.readouterr().err
