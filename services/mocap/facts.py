@@ -4,11 +4,12 @@ Pure functions of poses and the scene. Conventions (scene model): an object's
 pose is the centre of its bottom face; an affordance's manipulation point is
 ``obj_pose`` in the object's frame and the tool tip it gives is
 ``obj_pose + EE`` (EE is the offset from the grasp point to the tip).
+Affordance names are used as the scene spells them, like the planner's PDDL
+(``has_<name>``), so the two always agree.
 """
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
@@ -19,14 +20,6 @@ from services.mocap.geometry import inside_open_box, transform_point
 from services.scene.model import Affordance, Scene, SceneObject
 
 GripperFn = Callable[[m.BaseState, m.ArmState], np.ndarray]
-
-_INDEX_SUFFIX = re.compile(r"_\d+$")
-
-
-def affordance_kind(name: str) -> str:
-    """The affordance a location gives: "liquid_2" and "liquid" are both "liquid" (paper, II-D)."""
-    return _INDEX_SUFFIX.sub("", name)
-
 
 def is_container(obj: SceneObject) -> bool:
     """Whether the object has an interior volume things can be inside of."""
@@ -47,12 +40,12 @@ def tool_tip(pose: m.Pose, affordance: Affordance) -> np.ndarray:
 
 def scene_has(scene: Scene) -> dict[str, set[str]]:
     """The affordances each object has in the scene file (``has: true``)."""
-    return {obj.name: {affordance_kind(a.name) for a in obj.affordances if a.has} for obj in scene.objects}
+    return {obj.name: {a.name for a in obj.affordances if a.has} for obj in scene.objects}
 
 
 def able(obj: SceneObject) -> set[str]:
     """The affordances an object is able to hold."""
-    return {affordance_kind(a.name) for a in obj.affordances if a.able}
+    return {a.name for a in obj.affordances if a.able}
 
 
 def inside_pairs(scene: Scene, poses: Mapping[str, m.Pose], margin_m: float = 0.0) -> set[tuple[str, str]]:

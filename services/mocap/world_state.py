@@ -134,7 +134,7 @@ class WorldStateEstimator:
         """What perception (the simulator) says each object holds and whether it is still there."""
         for name, kinds in obs.has.items():
             if name in self.poses:
-                self.observed_has[name] = {f.affordance_kind(k) for k in kinds}
+                self.observed_has[name] = set(kinds)
         for name, present in obs.present.items():
             if name in self.poses and not present:
                 self.removed.add(name)
