@@ -9,6 +9,7 @@ second. SIGINT/SIGTERM drain the queue and finish the file.
 from __future__ import annotations
 
 import argparse
+import logging
 import queue
 import sys
 import threading
@@ -22,6 +23,8 @@ from services.bus import messages as m
 from services.bus.service import run_service
 from services.bus.session import Bus
 from services.recorder.episode_writer import EpisodeWriter, RecorderStats
+
+log = logging.getLogger(__name__)
 
 SERVICE = "recorder"
 FLUSH_PERIOD_S = 0.5
@@ -73,7 +76,11 @@ class Recording:
             if item is None:
                 break
             if item:
-                self._writer.add_sample(*item)
+                try:
+                    self._writer.add_sample(*item)
+                except Exception:  # a bug here must not end the recording; the sample is counted
+                    log.exception("could not write a sample on %s", item[0])
+                    self._writer.stats.dropped["malformed"] += 1
                 dirty = True
             if time.monotonic() >= next_flush:
                 if dirty:
