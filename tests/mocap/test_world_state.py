@@ -8,6 +8,7 @@ import numpy as np
 
 from services.bus import messages as m
 from services.mocap.frames import ContentsObservation
+from services.mocap.geometry import quat_from_yaw
 from services.mocap.world_state import NS_PER_S, Thresholds
 from tests.mocap.helpers import MS, estimator, robot_state, run_frames, scene_frame
 from tests.mocap.scenes import LADLE_IN_POT, POT_XY, TABLE_Z, demo1, demo2
@@ -194,3 +195,35 @@ def test_removed_from_truth_drops_object_and_its_facts():
     assert not [f for f in update.state.facts if "ladle" in f]
     again = est.on_contents(ContentsObservation(stamp_ns=9 * MS, present={"ladle": True}))
     assert ("found", "ladle") in kinds(again.events)
+
+
+def test_shipped_demo2_scene_file_gives_ladle_liquid():
+    from pathlib import Path
+
+    from services.scene.load import load_scene
+
+    scene = load_scene(Path(__file__).parents[2] / "scenes" / "soup_demo2.json")
+    facts = estimator(scene).on_frame(scene_frame(scene, 0)).state.facts
+    assert {"inside(ladle,pot)", "has_liquid(ladle)", "has_liquid(pot)"} <= set(facts)
+    assert "has_liquid(bowl)" not in facts
+
+
+def test_robot_at_with_the_stretch_gripper_model():
+    from services.mocap.world_state import WorldStateEstimator
+    from services.motion.stretch import gripper_position
+
+    scene = demo1()
+    est = WorldStateEstimator(scene)  # the default gripper: services.motion.stretch
+    state = robot_state(0)
+    state.base = m.BaseState(x=0.3, y=0.9, theta=0.4)
+    state.arm = m.ArmState(lift_m=0.8, extension_m=0.2)
+    grip = gripper_position(state.base, 0.8, 0.2)
+    ladle = scene.object("ladle")
+    grasp = ladle.affordances[0].manipulation.obj_pose  # loc1, 12 cm behind the ladle's origin
+    est.on_robot_state(state)
+    origin = (float(grip[0] - grasp[0]), float(grip[1] - grasp[1]), float(grip[2] - grasp[2]))
+    frame = scene_frame(scene, 4 * MS, moved={"ladle": origin})
+    frame.bodies[0].pose = m.Pose(position=(0.3, 0.9, 0.0), orientation=quat_from_yaw(0.4))  # mocap agrees
+    facts = est.on_frame(frame).state.facts
+    assert "robot_at(ladle,loc1)" in facts
+    assert "robot_at(ladle,loc2)" not in facts
