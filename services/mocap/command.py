@@ -17,11 +17,12 @@ from services.mocap.natnet_emulator import (
     PoseScriptError,
     load_pose_script,
     script_from_frames,
+    script_from_scene,
 )
 from services.mocap.natnet_source import MappingError, NatNetOptions, load_map_file, parse_map_items
 from services.mocap.service import SOURCES, MocapConfig, run
 from services.mocap.sim_source import SimMocapOptions
-from services.scene.load import load_scene
+from services.scene.load import SceneError, load_scene
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -63,6 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     src = e.add_mutually_exclusive_group(required=True)
     src.add_argument("--poses", metavar="FILE", help="JSON pose script")
     src.add_argument("--log", metavar="LOG.mcap", help="stream the log's tamp/mocap/frame (or truth) poses")
+    src.add_argument("--scene", metavar="SCENE", help="stream a scene's objects still at their poses")
     e.add_argument("--host", default="127.0.0.1", help="address to serve on")
     e.add_argument("--command-port", type=int, default=proto.DEFAULT_COMMAND_PORT)
     e.add_argument("--data-port", type=int, default=proto.DEFAULT_DATA_PORT)
@@ -115,9 +117,11 @@ def emulator_main(args: argparse.Namespace) -> int:
     try:
         if args.poses:
             script = load_pose_script(args.poses)
+        elif args.scene:
+            script = script_from_scene(load_scene(args.scene))
         else:
             script = script_from_frames(f for f in read_log(args.log) if isinstance(f, Frame))
-    except (PoseScriptError, LogSourceError) as exc:
+    except (PoseScriptError, LogSourceError, SceneError) as exc:
         return _fail("natnet-emulator", str(exc))
     major, minor = (int(x) for x in args.natnet_version.split("."))
     options = EmulatorOptions(host=args.host, command_port=args.command_port, data_port=args.data_port,

@@ -7,9 +7,10 @@ frame, NAT_KEEPALIVE silently and string commands with NAT_RESPONSE 0. Frames
 go to every unicast client that connected or sent a keep-alive (from the command
 port, as Motive does) or, in multicast mode, to the group's data port.
 
-Poses come from a JSON script (``--poses``) or the tamp/mocap/frame channel of
-an MCAP log (``--log``). After the last scripted frame the emulator keeps
-streaming the last poses (as a still scene does), or starts over with ``--loop``.
+Poses come from a JSON script (``--poses``), the tamp/mocap/frame channel of
+an MCAP log (``--log``) or a scene file's object poses (``--scene``). After the
+last scripted frame the emulator keeps streaming the last poses (as a still
+scene does), or starts over with ``--loop``.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from pathlib import Path
 import msgspec
 
 from services.mocap import natnet_protocol as proto
-from services.mocap.frames import Frame
+from services.mocap.frames import ROBOT_BODY, Frame
+from services.mocap.geometry import quat_from_rpy, quat_from_yaw
+from services.scene.model import Scene
 
 log = logging.getLogger(__name__)
 
@@ -137,6 +140,16 @@ def script_from_frames(frames: Iterable[Frame]) -> PoseScript:
         raise PoseScriptError("the log has no mocap frames to stream")
     return PoseScript(descriptions=[proto.BodyDescription(name=n, id=i) for n, i in sorted(ids.items())],
                       frames=timed)
+
+
+def script_from_scene(scene: Scene) -> PoseScript:
+    """A still scene: every object at its scene pose and the robot ("stretch") at its start pose."""
+    bodies = {ROBOT_BODY: ScriptBody(position=(scene.robot.pose.x, scene.robot.pose.y, 0.0),
+                                     orientation=quat_from_yaw(scene.robot.pose.theta))}
+    for obj in scene.objects:
+        bodies[obj.name] = ScriptBody(position=tuple(obj.pose.position),  # type: ignore[arg-type]
+                                      orientation=quat_from_rpy(*obj.pose.rpy))
+    return script_from_struct(ScriptFile(frames=[ScriptFrame(t_s=0.0, bodies=bodies)]), scene.name)
 
 
 @dataclass

@@ -91,3 +91,15 @@ def test_viewer_poses_at_about_30_hz_with_robot_and_every_object():
     assert sorted(t.child_frame_id for t in tf.transforms) == ["bowl", "ladle", "pot", "stretch"]
     assert {t.parent_frame_id for t in tf.transforms} == {"world"}
     assert len(bus.of(m.MOCAP_FRAME)) == 240
+
+
+def test_emulator_script_from_a_scene_streams_every_object_and_the_robot():
+    from services.mocap.natnet_emulator import script_from_scene
+
+    scene = demo2()
+    script = script_from_scene(scene)
+    names = {d.id: d.name for d in script.descriptions}
+    assert sorted(names.values()) == ["bowl", "ladle", "pot", "stretch"]
+    positions = {names[s.id]: s.position for s in script.frames[0][1]}
+    assert positions["ladle"] == tuple(scene.object("ladle").pose.position)
+    assert positions["stretch"] == (scene.robot.pose.x, scene.robot.pose.y, 0.0)
