@@ -92,7 +92,7 @@ def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
                               timeout=120)
     assert verified.returncode == 0, verified.stderr + verified.stdout
     entities = _columns(out)
-    for path in ["/world/environment/boundary", "/world/objects/pot/shape", "/world/objects/ladle",
+    for path in ["/world/environment/boundary", "/world/environment/alley", "/world/objects/pot/shape", "/world/objects/ladle",
                  "/world/robot", "/world/robot/base", "/world/robot/lift", "/world/robot/lift/arm",
                  "/world/robot/lift/gripper", "/world/plan/steps/00/base", "/world/plan/steps/01/arm",
                  "/plan", "/logs/planner", "/logs/plans"]:
@@ -159,3 +159,22 @@ def test_invalid_scene_is_reported_in_the_view_not_a_crash(tmp_path, capsys):
     entities = _columns(out)
     assert "not a valid scene" in " ".join(str(v) for v in _instances(entities["/logs/view"], "text"))
     assert "/world/robot" in entities
+
+
+def test_mesh_objects_are_drawn_as_their_mesh(tmp_path, capsys):
+    import trimesh
+
+    mesh_path = tmp_path / "cup.stl"
+    trimesh.creation.cylinder(radius=0.04, height=0.1).export(mesh_path)
+    scene = _scene()
+    scene["objects"][2]["shape"] = {"mesh": str(mesh_path)}
+    scene["objects"][1]["shape"] = {"mesh": str(tmp_path / "missing.stl")}
+    msg = m.SceneMsg(episode_id="e", scene=scene)
+    log = write_log(tmp_path / "mesh.mcap", [(m.SCENE.key, msg, "p", 0, 0)])
+    out = tmp_path / "mesh.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
+    entities = _columns(out)
+    vertices = _instances(entities["/world/objects/ladle/shape"], "vertex_positions")
+    assert len(vertices) == len(trimesh.load(mesh_path).vertices)
+    assert _values(entities["/world/objects/pot/shape"], "half_size")  # a missing mesh falls back to boxes
+    assert "missing.stl" in " ".join(str(v) for v in _instances(entities["/logs/view"], "text"))
