@@ -15,7 +15,7 @@ from services.bus import messages as m
 from services.bus import viz
 from services.mocap.frame_filter import DropCounts, FrameFilter
 from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
-from services.mocap.world_state import Thresholds, Update, WorldStateEstimator
+from services.mocap.world_state import Thresholds, Update, WorldStateEstimator, default_gripper
 from services.scene.model import Scene
 
 VIZ_PERIOD_NS = 1_000_000_000 // 30
@@ -39,7 +39,7 @@ class MocapPipeline:
     """The service's core loop body; ``bus`` is a Bus or FakeBus."""
 
     def __init__(self, bus: Any, scene: Scene | None = None, thresholds: Thresholds | None = None,
-                 viz_period_ns: int = VIZ_PERIOD_NS, gripper: Any = "default") -> None:
+                 viz_period_ns: int = VIZ_PERIOD_NS, gripper: Any = default_gripper) -> None:
         self.bus = bus
         self.thresholds = thresholds or Thresholds()
         self.viz_period_ns = viz_period_ns
@@ -58,10 +58,7 @@ class MocapPipeline:
         with self._lock:
             self.filter.set_known_bodies([o.name for o in scene.objects] + [ROBOT_BODY])
             previous = self.estimator
-            if self._gripper == "default":
-                self.estimator = WorldStateEstimator(scene, self.thresholds)
-            else:
-                self.estimator = WorldStateEstimator(scene, self.thresholds, gripper=self._gripper)
+            self.estimator = WorldStateEstimator(scene, self.thresholds, gripper=self._gripper)
             if previous is not None:  # revisions never go back, so "newer" stays meaningful to the planner
                 self.estimator.revision = previous.revision
 

@@ -21,7 +21,7 @@ import numpy as np
 from services.bus import messages as m
 from services.mocap import facts as f
 from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
-from services.mocap.geometry import angle_between, distance, quat_from_rpy, quat_from_yaw, yaw_of
+from services.mocap.geometry import angle_between, distance, quat_from_rpy, yaw_of
 from services.scene.model import Scene, SceneObject
 
 log = logging.getLogger(__name__)
@@ -277,7 +277,3 @@ class WorldStateEstimator:
         """The current world state (what would be published now)."""
         return self._snapshot()
 
-
-def robot_pose(base: m.BaseState) -> m.Pose:
-    """The robot base as a 3-D pose (for viewers)."""
-    return m.Pose(position=(base.x, base.y, 0.0), orientation=quat_from_yaw(base.theta))
