@@ -5,6 +5,10 @@ loop owns simulated time (a ManualClock the Bus stamps every message with) and
 publishes tamp/sim/clock, tamp/robot/state and tamp/sim/truth every tick; feedback goes
 to tamp/robot/feedback as commands are accepted, refused and end. A watchdog stops the
 robot when the service that sent the running command loses its liveliness token.
+
+On the real robot there is no simulated time: the bridge publishes the host clock on
+tamp/sim/clock (speed 1), so the services that follow that clock share one time base
+with it and the stale-command check compares like with like.
 """
 
 from __future__ import annotations
@@ -36,12 +40,14 @@ class BridgeService:
     """The bridge's logic between the bus and a backend (driven by a Bus or a FakeBus)."""
 
     def __init__(self, bus: Any, backend: RobotBackend, *, clock: ManualClock | None,
-                 events: list[ScheduledEvent] | None = None, speed: float = 1.0) -> None:
+                 events: list[ScheduledEvent] | None = None, speed: float = 1.0,
+                 faults: SimFaults | None = None) -> None:
         self.bus = bus
         self.backend = backend
         self.clock = clock
         self.events = sorted(events or [], key=lambda e: e.at_ns)
-        self.speed = speed
+        self.speed = speed if backend.simulated else 1.0
+        self.faults = faults
         self._lock = threading.RLock()
         self._senders: dict[str, str] = {}
 
@@ -75,6 +81,22 @@ class BridgeService:
             self.bus.log("warning", reason)
             self._publish_outcomes()
 
+    def on_scene(self, msg: m.SceneMsg) -> None:
+        """Without --scene the simulator takes the scene the episode publishes (while idle)."""
+        from services.robot_bridge.sim_backend import SimStretch
+
+        with self._lock:
+            current = getattr(self.backend, "scene", None)
+            if self.backend.busy or (current is not None and current.name == msg.scene.get("name")):
+                return
+            try:
+                scene = scene_from_dict(msg.scene, source=f"{m.SCENE.key} ({msg.episode_id})")
+            except SceneError as exc:
+                self.bus.log("error", f"ignored scene: {exc}")
+                return
+            self.backend = SimStretch(scene, self.faults if self.faults is not None else scene.sim)
+            self.bus.log("info", f"simulating scene {scene.name} from {m.SCENE.key}")
+
     # -- the loop ---------------------------------------------------------------
 
     def tick(self, dt_s: float) -> None:
@@ -88,8 +110,7 @@ class BridgeService:
                 if apply_event is not None:
                     self.bus.log("info", apply_event(event))
             self.backend.step(dt_s)
-            if self.backend.simulated:
-                self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
+            self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
             status = self.backend.state()
             self.bus.publish(m.ROBOT_STATE, m.RobotState(
                 base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
@@ -200,10 +221,10 @@ def run_bridge(args: argparse.Namespace) -> int:
     holder: dict[str, Any] = {}
 
     def setup(bus: Any, stop: threading.Event) -> None:
-        service = BridgeService(bus, backend, clock=clock, events=events, speed=args.speed)
+        service = BridgeService(bus, backend, clock=clock, events=events, speed=args.speed, faults=faults)
         bus.subscribe(m.ROBOT_COMMAND, service.on_command)
         if scene is None and backend.simulated:
-            bus.subscribe(m.SCENE, lambda msg: _adopt_scene(service, msg, faults))
+            bus.subscribe(m.SCENE, service.on_scene)
 
         def on_liveliness(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
@@ -223,20 +244,3 @@ def run_bridge(args: argparse.Namespace) -> int:
         if thread is not None:
             thread.join(timeout=2.0)
         backend.close()
-
-
-def _adopt_scene(service: BridgeService, msg: m.SceneMsg, faults: SimFaults | None) -> None:
-    """Without --scene the simulator takes the scene the episode publishes (while idle)."""
-    from services.robot_bridge.sim_backend import SimStretch
-
-    with service._lock:
-        current = getattr(service.backend, "scene", None)
-        if service.backend.busy or (current is not None and current.name == msg.scene.get("name")):
-            return
-        try:
-            scene = scene_from_dict(msg.scene, source=f"{m.SCENE.key} ({msg.episode_id})")
-        except SceneError as exc:
-            service.bus.log("error", f"ignored scene: {exc}")
-            return
-        service.backend = SimStretch(scene, faults if faults is not None else scene.sim)
-        service.bus.log("info", f"simulating scene {scene.name} from {m.SCENE.key}")

@@ -7,7 +7,6 @@ the scene, the fault seed, the commands and the tick length.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Generator
 
 import numpy as np
@@ -128,7 +127,7 @@ class SimStretch:
             for name, body in self.world.bodies.items():
                 if body.present:
                     objects[name] = len(body.spec.affordances)
-                    widths[name] = body.spec.properties.width
+                    widths[name] = sm.grip_width_m(body.spec)
         state = self.state()
         return CommandContext(now_ns=now_ns, base=state.base, running_command_id=self.command_id,
                               held=state.held, objects=objects, object_widths_m=widths,
@@ -235,12 +234,12 @@ class SimStretch:
         loc = cmd.grasp_loc or 1
         gripper = self.gripper_frame().t
         grasp = world.grasp_point(name, loc)
-        distance = float(np.linalg.norm(gripper - grasp))
+        distance = world.grasp_miss_m(name, loc, gripper)
         if not distance <= GRASP_TOLERANCE_M:
             return (f"grip {name}: gripper at ({gripper[0]:.3f}, {gripper[1]:.3f}, {gripper[2]:.3f}) is "
                     f"{distance:.3f} m from grasp point loc{loc} ({grasp[0]:.3f}, {grasp[1]:.3f}, "
                     f"{grasp[2]:.3f}); tolerance {GRASP_TOLERANCE_M} m")
-        width = world.bodies[name].spec.properties.width
+        width = sm.grip_width_m(world.bodies[name].spec)
         if self.joints.gripper.position_m + 1e-9 < width:
             return (f"grip {name}: the gripper is open {self.joints.gripper.position_m:.3f} m, "
                     f"narrower than the object ({width:.3f} m)")
@@ -251,6 +250,3 @@ class SimStretch:
         return None
 
 
-def heading_of(frame: Frame) -> float:
-    """Yaw of a frame (for tests and logs)."""
-    return math.atan2(frame.R[1, 0], frame.R[0, 0])

@@ -33,6 +33,7 @@ from services.robot_bridge.base_controller import (
     within_thresholds,
 )
 from services.robot_bridge.geometry import wrap_angle
+from services.robot_bridge.safety import CommandContext
 from services.scene.model import Scene
 
 INSTALL_HINT = ("--backend stretch needs Hello Robot's stretch_body: pip install '.[stretch]' "
@@ -150,6 +151,15 @@ class StretchBodyBackend:
     def outcomes(self) -> list[Outcome]:
         done, self._outcomes = self._outcomes, []
         return done
+
+    def context(self, now_ns: int) -> CommandContext:
+        """What the safety check knows: the scene's objects (mocap tells the planner if one is gone)."""
+        state = self.state()
+        return CommandContext(
+            now_ns=now_ns, base=state.base, running_command_id=self.command_id, held=state.held,
+            objects={name: len(o.affordances) for name, o in self._objects.items()},
+            object_widths_m={name: sm.grip_width_m(o) for name, o in self._objects.items()},
+            boundary=list(self.scene.environment.boundary) if self.scene is not None else None)
 
     def pose(self, status: dict[str, Any] | None = None) -> m.BaseState:
         """The measured base pose in the world: mocap if given, else odometry from the start pose."""
@@ -288,7 +298,7 @@ class StretchBodyBackend:
         """
         if cmd.kind == "grip":
             obj = self._objects.get(cmd.object)
-            width = obj.properties.width if obj is not None else sm.GRIPPER_MIN_M
+            width = sm.grip_width_m(obj) if obj is not None else sm.GRIPPER_MIN_M
             target = max(sm.GRIPPER_MIN_M, width - GRIP_SQUEEZE_M)
         elif cmd.kind == "ungrip":
             target = cmd.trajectory.gripper_m if cmd.trajectory.gripper_m is not None else sm.GRIPPER_MAX_M

@@ -93,6 +93,18 @@ class SimWorld:
         body = self.bodies[name]
         return body.frame.apply(manipulation(body.spec, loc).obj_pose)
 
+    def grasp_miss_m(self, name: str, loc: int | None, gripper: np.ndarray) -> float:
+        """How far the gripper point is from where it can close on grasp location ``loc``.
+
+        The fingers hold an object anywhere over its height above the grasp point (the
+        motion planner raises grasps off the table so the fingertips clear it), so the
+        distance is to the vertical segment from the grasp point up to the object's top.
+        """
+        point = self.grasp_point(name, loc)
+        top = max(float(point[2]), self.bodies[name].top_z())
+        closest = np.array([point[0], point[1], min(max(float(gripper[2]), float(point[2])), top)])
+        return float(np.linalg.norm(gripper - closest))
+
     def tip_point(self) -> np.ndarray | None:
         """World position of the held tool's tip, T_world_obj * (obj_pose + EE), or None if empty."""
         if self.grasp is None:

@@ -7,8 +7,10 @@ from services.bus.clock import ManualClock
 from services.robot_bridge.events import parse_event
 from services.robot_bridge.service import BridgeService
 from services.robot_bridge.sim_backend import SimStretch
+from services.robot_bridge.stretch_backend import StretchBodyBackend
 from tests.fakebus import FakeBus
-from tests.robot_bridge.fixtures import DT_S, kitchen
+from tests.robot_bridge.fake_stretch_body import FakeStretch
+from tests.robot_bridge.fixtures import DT_S, kitchen, kitchen_dict
 
 
 def make_service(events=()) -> tuple[BridgeService, FakeBus]:
@@ -110,3 +112,34 @@ def test_events_are_applied_at_their_sim_time_and_logged():
     send(service, bus, command_id="g", kind="grip", object="ladle")
     [fb] = [f for f in bus.of(m.ROBOT_FEEDBACK) if f.command_id == "g"]
     assert fb.status == "refused" and "no longer present" in fb.reason
+
+
+def test_without_a_scene_file_the_simulator_takes_the_published_scene():
+    clock = ManualClock()
+    bus = FakeBus("bridge", clock=clock)
+    service = BridgeService(bus, SimStretch(None), clock=clock)
+    send(service, bus, command_id="early", kind="grip", object="ladle")
+    assert bus.of(m.ROBOT_FEEDBACK)[-1].status == "refused"  # nothing to grip yet
+    service.on_scene(m.SceneMsg(episode_id="e1", scene=kitchen_dict()))
+    assert service.backend.state().base == m.BaseState(x=1.0, y=1.0, theta=0.0)
+    bad = kitchen_dict()
+    bad["objects"][0]["properties"]["length"] = "long"
+    bad["name"] = "other"
+    service.on_scene(m.SceneMsg(episode_id="e2", scene=bad))
+    assert service.backend.scene.name == "kitchen"
+    assert bus.logs[-1][0] == "error" and "$.objects[0].properties.length" in bus.logs[-1][1]
+    service.tick(DT_S)
+    assert {b.name for b in bus.of(m.SIM_TRUTH)[-1].bodies} == {"table", "ladle", "pot", "bowl", "cup"}
+
+
+def test_real_backend_runs_under_the_same_service_on_the_host_clock():
+    bus = FakeBus("bridge", clock=ManualClock(1_700_000_000_000_000_000))
+    backend = StretchBodyBackend(FakeStretch(), kitchen())
+    service = BridgeService(bus, backend, clock=None, speed=0.0)
+    send(service, bus, command_id="g", kind="grip", object="ladle")
+    assert feedback(bus) == [("g", "accepted")]
+    tick_until_idle(service)
+    assert feedback(bus)[-1] == ("g", "succeeded")
+    [clock] = bus.of(m.SIM_CLOCK)[-1:]
+    assert clock.sim_time_ns == bus.clock.now_ns() and clock.speed == 1.0
+    assert not bus.of(m.SIM_TRUTH)  # the real world has no ground truth to publish

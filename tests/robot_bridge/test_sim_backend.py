@@ -23,9 +23,12 @@ def test_grip_succeeds_at_the_grasp_point_and_closes_to_the_objects_width():
     assert state.arm.gripper_m == pytest.approx(0.03)
 
 
-def test_grip_fails_with_the_distance_when_the_gripper_is_not_at_the_grasp_point():
+@pytest.mark.parametrize("offset", [(2 * GRASP_TOLERANCE_M, 0.0, 0.0),
+                                    (0.0, 0.0, 0.03 + 2 * GRASP_TOLERANCE_M)],
+                         ids=["beside", "above the top"])
+def test_grip_fails_with_the_distance_when_the_gripper_is_not_at_the_grasp_point(offset):
     sim = SimStretch(kitchen())
-    point = sim.world.grasp_point("ladle", 1) + np.array([0.0, 0.0, 2 * GRASP_TOLERANCE_M])
+    point = sim.world.grasp_point("ladle", 1) + np.array(offset)
     base, arm = reach_pose(point, math.pi, 0.2)
     [outcome] = run_until_idle(sim, m.RobotCommand(command_id="g", kind="grip", object="ladle", grasp_loc=1,
                                                    trajectory=m.Trajectory(base=[base], arm=[arm])))
@@ -33,6 +36,16 @@ def test_grip_fails_with_the_distance_when_the_gripper_is_not_at_the_grasp_point
     assert "from grasp point loc1" in outcome.reason and "tolerance" in outcome.reason
     assert sim.state().held is None
     assert sim.state().arm.gripper_m == pytest.approx(0.10)  # it never closed
+
+
+def test_grip_holds_anywhere_over_the_objects_height_at_the_grasp_point():
+    """The motion planner raises a grasp 3 cm off the table so the fingertips clear it."""
+    sim = SimStretch(kitchen())
+    point = sim.world.grasp_point("ladle", 1) + np.array([0.0, 0.0, 0.03])  # the ladle's top
+    base, arm = reach_pose(point, math.pi, 0.2)
+    [outcome] = run_until_idle(sim, m.RobotCommand(command_id="g", kind="grip", object="ladle", grasp_loc=1,
+                                                   trajectory=m.Trajectory(base=[base], arm=[arm])))
+    assert outcome.status == "succeeded", outcome.reason
 
 
 def test_alignment_faults_put_the_gripper_off_the_grasp_point_within_the_thresholds():
