@@ -69,3 +69,27 @@ def test_pipeline_never_publishes_a_bad_body(case):
     for state in bus.of(m.WORLD_STATE):
         assert all(math.isfinite(v) for o in state.objects for v in o.pose.position)
     assert [t.child_frame_id for t in decode_transforms(bus.raw[0][1]).transforms] == ["bowl"]
+
+
+def test_drop_counts_reach_the_bus_report_and_the_log():
+    import threading
+
+    from services.bus.session import DropCounter
+    from services.mocap.service import _log_drops
+    from tests.mocap.test_natnet import wait_until
+
+    bus = FakeBus("mocap")
+    bus.drops = DropCounter()  # the real Bus's counter, published on tamp/drops/mocap by run_service
+    pipeline = MocapPipeline(bus, demo1(), gripper=None)
+    pipeline.on_frame(Frame(stamp_ns=1 * MS, number=0, bodies=[GOOD, body("spoon", (0.0, 0.0, 0.0))]))
+    pipeline.on_frame(Frame(stamp_ns=1 * MS, number=1, bodies=[GOOD]))
+    assert bus.drops.snapshot() == {"mocap/unknown_body": 1, "mocap/time_backwards": 1}
+    stop = threading.Event()
+    thread = threading.Thread(target=_log_drops, args=(pipeline, bus, stop), daemon=True)
+    thread.start()
+    try:
+        assert wait_until(lambda: any("time_backwards" in text for _, text in bus.logs), timeout_s=5)
+    finally:
+        stop.set()
+        thread.join(5)
+    assert ("warning", "mocap dropped: {'time_backwards': 1, 'unknown_body': 1}") in bus.logs
