@@ -1,0 +1,184 @@
+"""plan_motion on every primitive kind, on the paper's demo 1 and on small hand-made worlds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import msgspec
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from services.bus import messages as m
+from services.motion import stretch as st
+from services.motion.plot import plot_plan
+from services.motion.primitives import plan_motion
+from services.motion.simulate import apply_motion, initial_world
+from services.motion.world_model import clear_cache
+from services.scene.load import load_scene, scene_to_dict
+from tests.motion.checker import check_reply
+from tests.motion.worlds import box, ladle, request, world
+
+DEMO1 = Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json"
+DEMO1_PLAN = [
+    "gofromto idle loc1 ladle loc1",
+    "grip ladle loc1",
+    "move ladle loc1 pot loc1",
+    "do_liquid ladle loc1 pot loc1",
+    "move ladle loc1 bowl loc1",
+    "cease_liquid ladle loc1 bowl loc1",
+    "ungrip ladle",
+]
+
+
+def _pose_of(w: m.MotionWorld, name: str, scene) -> tuple[np.ndarray, np.ndarray]:
+    for o in w.objects:
+        if o.name == name:
+            return np.array(o.pose.position), Rotation.from_quat(o.pose.orientation).as_matrix()
+    obj = scene.object(name)
+    return np.array(obj.pose.position), Rotation.from_euler("xyz", obj.pose.rpy).as_matrix()
+
+
+def run_plan(scene, steps, seed=0):
+    w = initial_world(scene_to_dict(scene), scene)
+    worlds, replies = [w], []
+    for i, step in enumerate(steps):
+        reply = plan_motion(request(step, w, seed=seed + i))
+        replies.append(reply)
+        w = apply_motion(w, reply)
+        worlds.append(w)
+    return worlds, replies
+
+
+@pytest.fixture(scope="module")
+def demo1():
+    scene = load_scene(DEMO1)
+    return scene, *run_plan(scene, DEMO1_PLAN)
+
+
+def test_demo1_every_step_is_feasible_and_independently_collision_free(demo1):
+    _, _, replies = demo1
+    for reply in replies:
+        assert reply.feasible, (reply.step, reply.stage, reply.reason)
+        assert check_reply(reply) == [], reply.step
+
+
+def test_demo1_steps_end_where_the_primitives_say(demo1):
+    scene, worlds, replies = demo1
+    ladle_obj = scene.object("ladle")
+    # after gofromto the gripper is at the ladle's handle (loc1 = obj_pose [-0.12, 0, 0]), fingers open
+    pos, rot = _pose_of(worlds[0], "ladle", scene)
+    handle = pos + rot @ np.array([-0.12, 0.0, 0.0])
+    end = replies[0].end_robot
+    gripper = st.gripper_position(end, replies[0].end_arm.lift_m, replies[0].end_arm.extension_m)
+    assert np.linalg.norm(gripper[:2] - handle[:2]) < 1e-3
+    assert handle[2] <= gripper[2] <= handle[2] + ladle_obj.properties.height + 1e-6
+    assert replies[0].trajectory.gripper_m == st.GRIPPER_MAX_M
+    # grip closes to the ladle's width and lifts it
+    assert replies[1].trajectory.gripper_m == pytest.approx(0.03)
+    assert _pose_of(worlds[2], "ladle", scene)[0][2] > pos[2]
+    # after "move ladle loc1 pot loc1" the ladle's tip (obj_pose + EE = [0.12, 0, 0]) is inside the pot
+    for k, dest in ((3, "pot"), (5, "bowl")):
+        lpos, lrot = _pose_of(worlds[k], "ladle", scene)
+        tip = lpos + lrot @ np.array([0.12, 0.0, 0.0])
+        dpos = np.array(scene.object(dest).pose.position)
+        props = scene.object(dest).properties
+        assert np.linalg.norm(tip[:2] - dpos[:2]) <= 0.05
+        assert dpos[2] < tip[2] < dpos[2] + props.height
+    # the robot never drives with the arm out: each step that drives starts retracted (pre_arm)
+    for w, reply in zip(worlds, replies, strict=False):
+        if len(reply.trajectory.base) > 1 and reply.trajectory.base[-1][:2] != reply.trajectory.base[0][:2]:
+            arm = (
+                reply.trajectory.pre_arm[-1]
+                if reply.trajectory.pre_arm
+                else (w.arm.lift_m, w.arm.extension_m)
+            )
+            assert arm[1] == pytest.approx(st.RETRACTED_EXTENSION_M)
+    # ungrip leaves the ladle in the bowl and opens
+    assert replies[6].trajectory.gripper_m == st.GRIPPER_MAX_M and worlds[7].held is None
+
+
+def test_plot_of_demo1(demo1, tmp_path):
+    scene, _, replies = demo1
+    out = tmp_path / "demo1.png"
+    plot_plan(scene, replies, str(out))
+    assert out.stat().st_size > 20_000 and out.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_same_seed_same_reply_and_cache_does_not_change_it():
+    objects = [
+        box("table", 2.0, 2.0, (0.8, 0.8, 0.6)),
+        box("cup", 2.0, 1.75, (0.06, 0.06, 0.1), z=0.6, affordances=[{"name": "liquid"}]),
+    ]
+    req = request("gofromto idle loc1 cup loc1", world(objects), seed=7)
+    clear_cache()
+    cold = plan_motion(req)
+    warm = plan_motion(req)
+    assert cold.feasible, cold.reason
+    assert msgspec.json.encode(cold) == msgspec.json.encode(warm)
+    others = {
+        msgspec.json.encode(plan_motion(request(req.step, req.world, seed=s)).samples) for s in range(8)
+    }
+    assert len(others) > 1  # the seed matters
+
+
+def test_goal_out_of_reach_from_every_free_pose_is_base_pose():
+    # a cup in the middle of a 2.4 m table: >= 1.2 + 0.3 m from any base pose, the arm reaches < 0.9 m
+    objects = [
+        box("table", 2.0, 2.0, (2.4, 2.4, 0.6)),
+        box("cup", 2.0, 2.0, (0.06, 0.06, 0.1), z=0.6, affordances=[{"name": "liquid"}]),
+    ]
+    reply = plan_motion(request("gofromto idle loc1 cup loc1", world(objects, robot=(0.4, 0.4, 0.0)), seed=1))
+    assert not reply.feasible and reply.stage == "base_pose" and reply.object == "cup"
+
+
+def test_goal_inside_a_closed_cabinet_is_arm_collision():
+    objects = [
+        box("cabinet", 2.0, 2.0, (0.5, 0.5, 1.2)),
+        box("cup", 2.0, 2.0, (0.06, 0.06, 0.1), z=0.5, affordances=[{"name": "liquid"}]),
+    ]
+    reply = plan_motion(request("gofromto idle loc1 cup loc1", world(objects, robot=(1.0, 1.0, 0.0)), seed=1))
+    assert not reply.feasible and reply.stage == "arm_collision" and reply.object == "cabinet"
+
+
+def test_do_and_cease_need_the_tip_at_the_other_object():
+    objects = [
+        box("pot", 2.0, 2.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid"}]),
+        ladle(1.0, 1.0, 0.0),
+    ]
+    reply = plan_motion(request("do_liquid ladle loc1 pot loc1", world(objects, held="ladle", held_loc=1)))
+    assert not reply.feasible and reply.stage == "not_at_target" and reply.object == "pot"
+
+
+MALFORMED = [
+    ("", "bad_step"),
+    ("fly ladle", "bad_step"),
+    ("grip", "bad_step"),
+    ("grip ladle", "bad_step"),
+    ("grip ladle spot1", "bad_step"),
+    ("grip spoon loc1", "unknown_object"),
+    ("grip ladle loc9", "unknown_object"),
+    ("move ladle loc1 pot loc1", "bad_step"),
+    ("ungrip ladle", "bad_step"),
+    ("do_liquid ladle loc1", "bad_step"),
+    ("gofromto idle loc1 nothing loc1", "unknown_object"),
+    ("cease_ ladle loc1 pot loc1", "bad_step"),
+]
+
+
+@pytest.mark.parametrize(("step", "stage"), MALFORMED)
+def test_malformed_steps_are_infeasible_not_exceptions(step, stage):
+    objects = [
+        box("pot", 2.0, 2.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid"}]),
+        ladle(1.0, 1.0, 0.0),
+    ]
+    reply = plan_motion(request(step, world(objects)))
+    assert not reply.feasible and reply.stage == stage, reply.reason
+    assert reply.reason and reply.request is not None
+
+
+def test_invalid_scene_in_the_request_is_infeasible():
+    w = world([])
+    w.scene = {"name": "x", "robot": {}}  # missing fields
+    reply = plan_motion(request("ungrip ladle", w))
+    assert not reply.feasible and reply.stage == "bad_step" and "scene" in reply.reason
