@@ -31,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     v.add_argument("log", metavar="LOG", help="an MCAP log written by tamp record")
     v.add_argument("--web", action="store_true", help="serve the web viewer (same as --serve)")
     v.add_argument("--rate-hz", type=float, default=30.0, help="pose sampling rate of the view (default 30)")
+    v.add_argument("--scene", metavar="FILE", help="scene file, for a log without a tamp/scene message")
     add_rerun_arguments(v)
     v.set_defaults(func=_view)
 

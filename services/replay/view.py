@@ -316,6 +316,23 @@ def build_view(messages: list[LoggedMessage], rec: rr.RecordingStream, rate_hz: 
     return view
 
 
+def _scene_message(path: str, messages: list[LoggedMessage]) -> LoggedMessage | None:
+    """A logged-looking tamp/scene message from a scene file, at the log's start (None: error printed)."""
+    from services.scene.load import SceneError, load_scene, scene_to_dict
+
+    try:
+        scene = load_scene(path)
+    except (SceneError, OSError) as exc:
+        print(f"tamp view: {exc}", file=sys.stderr)
+        return None
+    msg = m.SceneMsg(episode_id="", scene=scene_to_dict(scene))
+    log_ns = min((x.log_time_ns for x in messages), default=0)
+    stamp_ns = min((x.publish_time_ns for x in messages), default=0)
+    msg.header = m.Header(sender="view", seq=0, stamp_ns=stamp_ns)
+    return LoggedMessage(topic=m.SCENE.key, sender="view", seq=0, log_time_ns=log_ns,
+                         publish_time_ns=stamp_ns, schema_name=m.schema_name(m.SceneMsg), data=m.encode(msg))
+
+
 def run_view(args: argparse.Namespace) -> int:
     """`tamp view`: build the recording, then save it (--save), serve it (--web) or spawn the viewer."""
     from services.replay.replayer import load_log
@@ -327,6 +344,14 @@ def run_view(args: argparse.Namespace) -> int:
     if loaded is None:
         return 2
     messages, _ = loaded
+    if args.scene:
+        scene_msg = _scene_message(args.scene, messages)
+        if scene_msg is None:
+            return 2
+        messages = [scene_msg, *messages]
+    elif not any(msg.topic == m.SCENE.key for msg in messages):
+        print("tamp view: the log has no tamp/scene message; objects are drawn without their shapes "
+              "(give the scene with --scene FILE)", file=sys.stderr)
     if args.web:
         args.serve = True
     wants_window = not (args.save or args.serve or args.connect or args.stdout or args.headless)

@@ -92,7 +92,8 @@ def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
                               timeout=120)
     assert verified.returncode == 0, verified.stderr + verified.stdout
     entities = _columns(out)
-    for path in ["/world/environment/boundary", "/world/environment/alley", "/world/objects/pot/shape", "/world/objects/ladle",
+    for path in ["/world/environment/boundary", "/world/environment/alley", "/world/objects/pot/shape",
+                 "/world/objects/ladle",
                  "/world/robot", "/world/robot/base", "/world/robot/lift", "/world/robot/lift/arm",
                  "/world/robot/lift/gripper", "/world/plan/steps/00/base", "/world/plan/steps/01/arm",
                  "/plan", "/logs/planner", "/logs/plans"]:
@@ -178,3 +179,18 @@ def test_mesh_objects_are_drawn_as_their_mesh(tmp_path, capsys):
     assert len(vertices) == len(trimesh.load(mesh_path).vertices)
     assert _values(entities["/world/objects/pot/shape"], "half_size")  # a missing mesh falls back to boxes
     assert "missing.stl" in " ".join(str(v) for v in _instances(entities["/logs/view"], "text"))
+
+
+def test_scene_file_for_a_log_without_scene_message(tmp_path, capsys):
+    from tests.recorder.harness import REPO
+
+    state = m.RobotState(base=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState())
+    log = write_log(tmp_path / "noscene.mcap", [(m.ROBOT_STATE.key, state, "bridge", 1, 1)])
+    out = tmp_path / "noscene.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0
+    assert "no tamp/scene message" in capsys.readouterr().err
+    assert not any(p.startswith("/world/objects") for p in _columns(out))
+    scene_file = REPO / "scenes" / "soup_demo1.json"
+    assert main(["view", str(log), "--save", str(out), "--scene", str(scene_file)]) == 0
+    assert "/world/objects/ladle/shape" in _columns(out)
+    assert main(["view", str(log), "--save", str(out), "--scene", str(tmp_path / "nope.json")]) == 2
