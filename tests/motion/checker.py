@@ -36,6 +36,9 @@ class OBB:
 
 def overlap(a: OBB, b: OBB, eps: float = 1e-9) -> bool:
     """Separating axis test for two oriented boxes (touching counts as apart)."""
+    ea, eb = np.abs(a.axes) @ a.half, np.abs(b.axes) @ b.half  # world AABB half sizes: a quick reject
+    if np.any(np.abs(b.centre - a.centre) > ea + eb - eps):
+        return False
     axes = [a.axes[:, i] for i in range(3)] + [b.axes[:, j] for j in range(3)]
     for i in range(3):
         for j in range(3):
