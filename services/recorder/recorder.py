@@ -68,20 +68,14 @@ class Recording:
         next_flush = time.monotonic() + FLUSH_PERIOD_S
         dirty = False
         while True:
-            timeout = max(0.0, next_flush - time.monotonic())
             try:
-                item = self._queue.get(timeout=timeout)
-            except queue.Empty:
-                item = ()  # type: ignore[assignment]
-            if item is None:
-                break
-            if item:
-                try:
-                    self._writer.add_sample(*item)
-                except Exception:  # a bug here must not end the recording; the sample is counted
-                    log.exception("could not write a sample on %s", item[0])
-                    self._writer.stats.dropped["malformed"] += 1
+                item = self._queue.get(timeout=max(0.0, next_flush - time.monotonic()))
+                if item is None:  # close(): everything before it has been written
+                    break
+                self._write(item)
                 dirty = True
+            except queue.Empty:
+                pass
             if time.monotonic() >= next_flush:
                 if dirty:
                     self._writer.flush()
@@ -89,6 +83,13 @@ class Recording:
                 next_flush = time.monotonic() + FLUSH_PERIOD_S
         self._writer.finish()
         self._file.close()
+
+    def _write(self, item: _Sample) -> None:
+        try:
+            self._writer.add_sample(*item)
+        except Exception:  # a bug here must not end the recording; the sample is counted
+            log.exception("could not write a sample on %s", item[0])
+            self._writer.stats.dropped["malformed"] += 1
 
     def close(self) -> RecorderStats:
         """Drain what is queued, finish the file and return the counts."""
