@@ -37,6 +37,7 @@ class Thresholds:
     angle_rad: float = math.radians(5.0)
     arm_m: float = 0.02
     moved_m: float = 0.05
+    moved_min_period_ns: int = NS_PER_S // 4
     lost_timeout_ns: int = NS_PER_S // 2
     steady_period_ns: int = NS_PER_S
     min_period_ns: int = NS_PER_S // 20
@@ -109,6 +110,7 @@ class WorldStateEstimator:
         self._started_ns: int | None = None
         self._robot_seen = False
         self._found_again: set[str] = set()
+        self._moved_at_ns: dict[str, int] = {}
         self._announced_removed: set[str] = set()
         self.facts = self._compute_facts()
 
@@ -195,17 +197,22 @@ class WorldStateEstimator:
                 events.append(self._event("lost", name, f"untracked for {(now_ns - seen) / 1e9:.3f} s"))
         return events
 
-    def _moved_events(self) -> list[m.WorldEvent]:
+    def _moved_events(self, now_ns: int) -> list[m.WorldEvent]:
+        """One "moved" per object per moved_min_period_ns: a carried object is news, not a stream."""
         events = []
         for name in self._live_names():
             pos = self.poses[name].position
             if name == self.robot.held or name in self.lost:
                 self._moved_ref[name] = pos  # the robot moves what it holds; that is no surprise
                 continue
+            last = self._moved_at_ns.get(name)
+            if last is not None and now_ns - last < self.t.moved_min_period_ns:
+                continue  # still moving: the displacement keeps and is reported once the period ends
             d = distance(pos, self._moved_ref[name])
             if d > self.t.moved_m:
                 events.append(self._event("moved", name, f"{d:.3f} m"))
                 self._moved_ref[name] = pos
+                self._moved_at_ns[name] = now_ns
         return events
 
     def _snapshot(self) -> m.WorldState:
@@ -243,7 +250,7 @@ class WorldStateEstimator:
         events += [self._event("removed", n, "no longer present") for n in newly_removed]
         self._announced_removed = set(self.removed)
         events += self._tracking_events(now_ns)
-        events += self._moved_events()
+        events += self._moved_events(now_ns)
         facts = self._compute_facts()
         old, new = set(self.facts), set(facts)
         events += [self._event("fact_removed", f.fact_object(x), x) for x in sorted(old - new)]

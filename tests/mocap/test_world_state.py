@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from services.bus import messages as m
 from services.mocap.frames import ContentsObservation
@@ -227,3 +228,24 @@ def test_robot_at_with_the_stretch_gripper_model():
     facts = est.on_frame(frame).state.facts
     assert "robot_at(ladle,loc1)" in facts
     assert "robot_at(ladle,loc2)" not in facts
+
+
+def test_an_object_carried_away_by_hand_is_news_not_a_stream():
+    scene = demo1()
+    est = estimator(scene)
+    est.on_frame(scene_frame(scene, 0))
+    x, y, z = scene.object("bowl").pose.position
+    events = []
+    # someone carries the bowl 1 m along x at 1 m/s (240 Hz frames), then puts it down
+    for i in range(1, 241):
+        update = est.on_frame(scene_frame(scene, i * NS_PER_S // 240, i, moved={"bowl": (x + i / 240, y, z)}))
+        events += [e for e in update.events if e.kind == "moved"]
+    for i in range(241, 481):
+        update = est.on_frame(scene_frame(scene, i * NS_PER_S // 240, i, moved={"bowl": (x + 1.0, y, z)}))
+        events += [e for e in update.events if e.kind == "moved"]
+    assert 2 <= len(events) <= 5  # every 0.25 s at most, not every 5 cm (that would be 20)
+    final = est.state.objects[[o.name for o in est.state.objects].index("bowl")].pose.position
+    assert final[0] == pytest.approx(x + 1.0)
+    # the last event was raised with the bowl at rest: 3 cm more from there is no news
+    nudge = est.on_frame(scene_frame(scene, 3 * NS_PER_S, 999, moved={"bowl": (x + 1.03, y, z)}))
+    assert not [e for e in nudge.events if e.kind == "moved"]
