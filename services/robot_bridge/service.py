@@ -34,6 +34,8 @@ from services.scene.load import SceneError, load_scene, scene_from_dict
 from services.scene.model import Scene, SimFaults
 
 SERVICE = "bridge"
+SHUTDOWN_LINGER_S = 0.3
+"""How long the bus stays open after a stop so the last feedback ("stopped") goes out."""
 
 
 class BridgeService:
@@ -133,6 +135,17 @@ class BridgeService:
             wait = pacer.wait_s(dt_s, self.backend.busy, time.monotonic())
             if wait > 0.0:
                 stop.wait(wait)
+        self.shutdown()
+
+    def shutdown(self) -> None:
+        """Stop the robot and tell whoever commanded it (the bus lingers a moment for this)."""
+        with self._lock:
+            if self.backend.busy:
+                self.backend.stop("bridge shutting down")
+            try:
+                self._publish_outcomes()
+            except zenoh.ZError:
+                pass
 
     # -- helpers ------------------------------------------------------------------
 
@@ -238,7 +251,7 @@ def run_bridge(args: argparse.Namespace) -> int:
 
     try:
         return run_service(SERVICE, args, setup, clock=clock if clock is not None else WallClock(),
-                           follow_sim_clock=False)
+                           follow_sim_clock=False, linger_s=SHUTDOWN_LINGER_S)
     finally:
         thread = holder.get("thread")
         if thread is not None:

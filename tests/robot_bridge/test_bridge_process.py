@@ -136,3 +136,16 @@ def test_watchdog_stops_the_robot_when_the_commander_dies(bridge):
         [stopped] = [f for f in probe.feedback if f.command_id == "far" and f.status == "stopped"]
     assert "watchdog" in stopped.reason and "commander" in stopped.reason
     assert wait_for(lambda: probe.states and not probe.states[-1].moving, 5.0)
+
+
+def test_a_bridge_told_to_stop_stops_the_robot_and_says_so(bridge):
+    proc, probe, _ = bridge
+    probe.send(probe.bus, m.RobotCommand(command_id="far", kind="trajectory",
+                                         trajectory=m.Trajectory(base=[(3.5, 3.5, 0.0)])))
+    assert wait_for(lambda: "accepted" in probe.statuses("far"), 10.0)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=10) == 0
+    assert wait_for(lambda: "stopped" in probe.statuses("far"), 5.0), probe.feedback
+    with probe.lock:
+        [stopped] = [f for f in probe.feedback if f.status == "stopped"]
+    assert "shutting down" in stopped.reason
