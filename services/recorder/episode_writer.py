@@ -111,8 +111,11 @@ class RecorderStats:
 
     def summary_line(self) -> str:
         dropped = ", ".join(f"{r} {self.dropped[r]}" for r in DROP_REASONS)
-        return (f"{self.messages} messages on {len(self.channels)} channels, {self.gaps} sequence gaps, "
+        line = (f"{self.messages} messages on {len(self.channels)} channels, {self.gaps} sequence gaps, "
                 f"{self.restarts} restarts; dropped: {dropped}")
+        gappy = [f"{key} from {sender}: {c.gaps}"
+                 for (key, sender), c in sorted(self.channels.items()) if c.gaps]
+        return line + (f" (gaps on {'; '.join(gappy)})" if gappy else "")
 
 
 class EpisodeWriter:

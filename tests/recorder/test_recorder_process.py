@@ -56,7 +56,7 @@ def test_sigterm_gives_a_valid_file_with_counts(tmp_path):
     assert (meta["gaps"], meta["dropped_malformed"], meta["dropped_unknown_key"],
             meta["dropped_no_attachment"]) == ("1", "1", "1", "1")
     assert meta["messages"] == str(len(logged))
-    assert "1 sequence gaps" in err
+    assert "1 sequence gaps" in err and f"gaps on {m.EPISODE_STATUS.key} from alpha: 1" in err
 
 
 def test_sigkill_then_recover_keeps_everything_older_than_a_second(tmp_path):
