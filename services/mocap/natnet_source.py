@@ -100,6 +100,9 @@ class NatNetDecoder:
         self._anchor: tuple[float, int] | None = None
         self._last_ts: float | None = None
         self._last_number: int | None = None
+        self.suffix_flags_valid = True
+        """natnet 0.3 does not read NatNet 4.1's precision timestamp, so from 4.1 on the frame
+        suffix's flags word it returns is really timestamp bits: then it must not be believed."""
 
     def on_descriptions(self, desc: natnet.DataDescriptions) -> None:
         """Learn the id -> name table from Motive's model definitions."""
@@ -142,7 +145,7 @@ class NatNetDecoder:
                             orientation=tuple(float(v) for v in rb.rot)),  # type: ignore[arg-type]
                 tracked=bool(rb.tracking_valid) if rb.tracking_valid is not None else True,
                 error_m=float(rb.marker_error or 0.0)))
-        stale = stale or bool(data.suffix.tracked_models_changed)
+        stale = stale or (self.suffix_flags_valid and bool(data.suffix.tracked_models_changed))
         stamp = self.stamp_ns(float(data.suffix.timestamp), host_now_ns)
         return Frame(stamp_ns=stamp, number=number, bodies=bodies), stale
 
@@ -178,6 +181,8 @@ class NatNetSource:
                 client.shutdown()
                 stop.wait(1.0)
                 continue
+            version = client.protocol_version
+            self.decoder.suffix_flags_valid = version is not None and version < natnet.Version(4, 1)
             self.connected.set()
             try:
                 client.request_modeldef()

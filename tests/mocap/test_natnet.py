@@ -223,3 +223,24 @@ def test_mapping_and_script_errors_name_what_is_wrong(tmp_path):
     script.write_text('{"frames": [{"t_s": 0, "bodies": {"ladle": {"position": [1, 2]}}}]}')
     with pytest.raises(PoseScriptError, match=r"poses.json.*\$\.frames\[0\]\.bodies\.ladle\.position"):
         load_pose_script(script)
+
+
+@pytest.mark.parametrize("version", proto.SUPPORTED_VERSIONS, ids=lambda v: f"natnet{v[0]}.{v[1]}")
+def test_decoder_does_not_believe_misread_suffix_flags(version):
+    """At 4.1 natnet reads the precision timestamp as the flags word: 2.5 s looks like 'models changed'."""
+    from natnet.packet_buffer import PacketBuffer
+
+    from services.mocap.natnet_source import NatNetDecoder
+
+    sample = proto.BodySample(1, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0))
+    datagram = proto.frame_of_data(600, [sample], 2.5, version)
+    data = natnet.DataFrame.read_from_buffer(PacketBuffer(datagram[4:]), natnet.Version(*version))
+    assert data.suffix.tracked_models_changed is (version >= (4, 1))  # the misreading, as it is
+    decoder = NatNetDecoder({"Ladle_RB": "ladle"})
+    decoder.on_descriptions(natnet.DataDescriptions([], [natnet.RigidBodyDescription(
+        "Ladle_RB", 1, -1, (0.0, 0.0, 0.0), None, ())], [], [], [], [], []))
+    decoder.suffix_flags_valid = version < (4, 1)
+    frame, stale = decoder.frame(data, host_now_ns=10**9)
+    assert stale is False
+    assert frame.bodies[0].name == "ladle" and frame.bodies[0].pose.position == (1.0, 2.0, 3.0)
+    assert frame.number == 600
