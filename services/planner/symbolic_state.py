@@ -139,3 +139,39 @@ def static_facts(scene: Scene) -> frozenset[str]:
     for obj in scene.objects:
         out |= {f"able_{aff.name}({obj.name})" for aff in obj.affordances if aff.able}
     return frozenset(out)
+
+
+_FACT_RE = re.compile(r"^([a-z][a-z0-9_]*)\(([^()]*)\)$")
+
+
+def state_from_world(scene: Scene, facts: list[str], held: str | None, held_loc: int | None,
+                     previous: SymbolicState | None = None) -> SymbolicState:
+    """The symbolic state a world state (mocap facts, held object) implies, for replanning.
+
+    facts are WorldState.facts: "has_<a>(OBJ)", "robot_at(OBJ,loc<k>)", ... The robot's
+    location follows the PDDL encoding: while holding, at a destination object's point if
+    the tool is there, else at the held object's grasp point; empty-handed, at the (first,
+    sorted) object point the gripper is at, else ``idle`` ("not at any object"). The
+    man_disable pairs are the scene's constraints plus those of ``previous``.
+    """
+    has: dict[str, set[str]] = {}
+    near: list[tuple[str, str]] = []
+    for fact in sorted(facts):
+        match = _FACT_RE.match(fact.replace(" ", ""))
+        if not match:
+            continue
+        pred, args = match.group(1), match.group(2).split(",")
+        if pred.startswith("has_") and len(args) == 1:
+            has.setdefault(args[0], set()).add(pred[len("has_") :])
+        elif pred == "robot_at" and len(args) == 2:
+            near.append((args[0], args[1]))
+    hl = loc_name(held_loc) if held is not None and held_loc is not None else None
+    others = [n for n in near if n[0] != held]
+    if held is not None:
+        at = others[0] if others else (held, hl or loc_name(1))
+    else:
+        at = near[0] if near else (IDLE, IDLE_LOC)
+    disabled = {(a, b) for a, b in scene.task.constraints.disable}
+    if previous is not None:
+        disabled |= previous.disabled
+    return SymbolicState(at=at, held=held, held_loc=hl, has=has, disabled=disabled)
