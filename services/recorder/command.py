@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from services.bus.config import add_bus_arguments
 
@@ -17,7 +18,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="output file (default logs/<UTC time>-<scene name>.mcap)")
     p.add_argument("--scene-name", default="episode", help="name used in the default file name")
     p.add_argument("--recover", metavar="BROKEN.mcap",
-                   help="copy every complete message of a truncated log into -o FIXED.mcap and exit")
+                   help="copy every complete message of a truncated log into -o FIXED.mcap "
+                   "(default BROKEN.recovered.mcap) and exit")
     add_bus_arguments(p)
     p.set_defaults(func=_main)
 
@@ -34,18 +36,17 @@ def _recover(args: argparse.Namespace) -> int:
     from services.recorder.logfile import LogError
     from services.recorder.recover import recover
 
-    if not args.output:
-        print("tamp record --recover: give the output file with -o FIXED.mcap", file=sys.stderr)
-        return 2
+    broken = Path(args.recover)
+    output = Path(args.output) if args.output else broken.with_name(f"{broken.stem}.recovered.mcap")
     try:
-        report = recover(args.recover, args.output)
+        report = recover(broken, output)
     except LogError as exc:
         print(f"tamp record --recover: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        print(f"tamp record --recover: {args.output}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"tamp record --recover: {output}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     tail = f"; source {report.error}" if report.truncated else "; source was complete"
-    print(f"tamp record --recover: wrote {args.output}: {report.messages} messages on "
+    print(f"tamp record --recover: wrote {output}: {report.messages} messages on "
           f"{report.channels} channels, {report.gaps} sequence gaps{tail}", file=sys.stderr)
     return 0

@@ -103,3 +103,15 @@ def test_default_output_name(tmp_path):
 
     path = default_output("soup", datetime(2026, 1, 2, 3, 4, 5, tzinfo=UTC), tmp_path / "logs")
     assert path == tmp_path / "logs" / "20260102T030405Z-soup.mcap"
+
+
+def test_recover_defaults_its_output_next_to_the_broken_file(tmp_path):
+    from tests.replay.logs import write_log
+
+    status = m.EpisodeStatus(episode_id="e", state="planning")
+    broken = write_log(tmp_path / "run.mcap", [(m.EPISODE_STATUS.key, status, "a", 1, 1)], finish=False)
+    result = subprocess.run([sys.executable, "-m", "services.cli", "record", "--recover", str(broken)],
+                            cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    fixed = tmp_path / "run.recovered.mcap"
+    assert [x.seq for x in read_messages(fixed, tolerant=False)] == [0]
