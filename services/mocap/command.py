@@ -19,7 +19,13 @@ from services.mocap.natnet_emulator import (
     script_from_frames,
     script_from_scene,
 )
-from services.mocap.natnet_source import MappingError, NatNetOptions, load_map_file, parse_map_items
+from services.mocap.natnet_source import (
+    UP_AXES,
+    MappingError,
+    NatNetOptions,
+    load_map_file,
+    parse_map_items,
+)
 from services.mocap.service import SOURCES, MocapConfig, run
 from services.mocap.sim_source import SimMocapOptions
 from services.scene.load import SceneError, load_scene
@@ -49,6 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     nat.add_argument("--data-port", type=int, default=proto.DEFAULT_DATA_PORT)
     nat.add_argument("--map", action="append", default=[], metavar="BODY=OBJ",
                      help="Motive rigid body BODY is scene object OBJ (repeatable)")
+    nat.add_argument("--up-axis", choices=UP_AXES, default="z",
+                     help="Motive's streaming up axis (default z; Motive's own default is y)")
     nat.add_argument("--map-file", metavar="FILE", help='JSON {"map": {"BODY": "OBJ"}}; --map wins over it')
     sim = p.add_argument_group("sim")
     sim.add_argument("--noise-m", type=float, default=0.0, help="position noise sigma (m)")
@@ -100,7 +108,7 @@ def config_from_args(args: argparse.Namespace) -> MocapConfig:
                             drop_rate=args.drop_rate, seed=args.seed),
         natnet=NatNetOptions(server=args.server, local=args.local, multicast=args.multicast,
                              multicast_group=args.multicast_group, command_port=args.command_port,
-                             data_port=args.data_port, mapping=mapping))
+                             data_port=args.data_port, mapping=mapping, up_axis=args.up_axis))
 
 
 def mocap_main(args: argparse.Namespace) -> int:

@@ -113,3 +113,27 @@ def inside_open_box(box_pose: m.Pose, length_m: float, width_m: float, height_m:
     return bool(abs(local[0]) <= length_m / 2 + margin_m
                 and abs(local[1]) <= width_m / 2 + margin_m
                 and -margin_m <= local[2] <= height_m + margin_m)
+
+
+def quat_multiply(a: Sequence[float], b: Sequence[float]) -> Quat:
+    """The Hamilton product a * b of two (x, y, z, w) quaternions (b applied first)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+_Y_UP_TO_Z_UP: Quat = (math.sin(math.pi / 4), 0.0, 0.0, math.cos(math.pi / 4))  # +90 deg about x
+
+
+def y_up_to_z_up(position: Sequence[float], orientation: Sequence[float]) -> tuple[Vec3, Quat]:
+    """A pose from a Y-up frame (Motive's default) in the Z-up world: (x, y, z) -> (x, -z, y).
+
+    The orientation is conjugated (R q R^-1), so a body at identity in Motive is at identity here.
+    """
+    x, y, z = position
+    r = _Y_UP_TO_Z_UP
+    r_inv = (-r[0], -r[1], -r[2], r[3])
+    return (float(x), float(-z), float(y)), quat_multiply(quat_multiply(r, orientation), r_inv)

@@ -27,6 +27,7 @@ from services.bus import messages as m
 from services.mocap import natnet_protocol as proto
 from services.mocap.frame_filter import NO_MODEL_DEFINITION, TRUNCATED_PACKET, DropCounts
 from services.mocap.frames import Frame
+from services.mocap.geometry import y_up_to_z_up
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +38,9 @@ PARSE_ERRORS = (struct.error, natnet.NatNetError, UnicodeDecodeError, ValueError
 RESTART_JUMP_S = 1.0
 """A Motive timestamp this far backwards means Motive restarted: re-anchor rather than drop forever."""
 
+
+UP_AXES = ("z", "y")
+"""The up axes Motive can stream; poses are always published Z-up."""
 
 SILENCE_RECONNECT_S = 3.0
 """With no packet for this long the server is presumed gone (Motive restarted): connect again."""
@@ -88,13 +92,19 @@ class NatNetOptions:
     data_port: int = proto.DEFAULT_DATA_PORT
     mapping: dict[str, str] = field(default_factory=dict)
     connect_timeout_s: float = 2.0
+    up_axis: str = "z"
+    """"y" when Motive streams its default Y-up frame rather than Z-up."""
 
 
 class NatNetDecoder:
     """Turns natnet's decoded frames into named :class:`Frame` objects (pure: no sockets, no clock)."""
 
-    def __init__(self, mapping: dict[str, str] | None = None, drops: DropCounts | None = None) -> None:
+    def __init__(self, mapping: dict[str, str] | None = None, drops: DropCounts | None = None,
+                 up_axis: str = "z") -> None:
+        if up_axis not in UP_AXES:
+            raise ValueError(f"up axis {up_axis!r}: expected one of {', '.join(UP_AXES)}")
         self.mapping = dict(mapping or {})
+        self.up_axis = up_axis
         self.drops = drops or DropCounts()
         self.names: dict[int, str] = {}
         self._anchor: tuple[float, int] | None = None
@@ -139,10 +149,13 @@ class NatNetDecoder:
                 self.drops.count(NO_MODEL_DEFINITION)
                 stale = True
                 continue
+            position = tuple(float(v) for v in rb.pos)
+            orientation = tuple(float(v) for v in rb.rot)
+            if self.up_axis == "y":
+                position, orientation = y_up_to_z_up(position, orientation)
             bodies.append(m.RigidBody(
                 name=name, id=rb.id_num,
-                pose=m.Pose(position=tuple(float(v) for v in rb.pos),  # type: ignore[arg-type]
-                            orientation=tuple(float(v) for v in rb.rot)),  # type: ignore[arg-type]
+                pose=m.Pose(position=position, orientation=orientation),  # type: ignore[arg-type]
                 tracked=bool(rb.tracking_valid) if rb.tracking_valid is not None else True,
                 error_m=float(rb.marker_error or 0.0)))
         stale = stale or (self.suffix_flags_valid and bool(data.suffix.tracked_models_changed))
@@ -156,7 +169,7 @@ class NatNetSource:
     def __init__(self, options: NatNetOptions, drops: DropCounts | None = None) -> None:
         self.options = options
         self.drops = drops or DropCounts()
-        self.decoder = NatNetDecoder(options.mapping, self.drops)
+        self.decoder = NatNetDecoder(options.mapping, self.drops, options.up_axis)
         self.connected = threading.Event()
 
     def _client(self) -> natnet.NatNetClient:

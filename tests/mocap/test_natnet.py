@@ -244,3 +244,28 @@ def test_decoder_does_not_believe_misread_suffix_flags(version):
     assert stale is False
     assert frame.bodies[0].name == "ladle" and frame.bodies[0].pose.position == (1.0, 2.0, 3.0)
     assert frame.number == 600
+
+
+def test_y_up_stream_is_published_z_up():
+    from natnet.packet_buffer import PacketBuffer
+
+    from services.mocap.geometry import rotation_matrix
+    from services.mocap.natnet_source import NatNetDecoder
+
+    # in Motive's Y-up frame: 2 m along x, 0.75 m up, 1 m toward the viewer (+z); yawed 30 deg about up (+y)
+    half = math.radians(30) / 2
+    sample = proto.BodySample(1, (2.0, 0.75, 1.0), (0.0, math.sin(half), 0.0, math.cos(half)))
+    datagram = proto.frame_of_data(1, [sample], 0.0, (4, 0))
+    data = natnet.DataFrame.read_from_buffer(PacketBuffer(datagram[4:]), natnet.Version(4, 0))
+    decoder = NatNetDecoder(up_axis="y")
+    decoder.on_descriptions(natnet.DataDescriptions([], [natnet.RigidBodyDescription(
+        "pot", 1, -1, (0.0, 0.0, 0.0), None, ())], [], [], [], [], []))
+    frame, _ = decoder.frame(data, host_now_ns=0)
+    pose = frame.bodies[0].pose
+    assert pose.position == pytest.approx((2.0, -1.0, 0.75), abs=1e-6)  # Z-up: y = -z_motive, z = y_motive
+    # the body's own up axis points up in the Z-up world, and its heading is the same 30 deg yaw
+    r = rotation_matrix(pose.orientation)
+    assert r @ [0.0, 0.0, 1.0] == pytest.approx([0.0, 0.0, 1.0], abs=1e-6)
+    assert math.degrees(math.atan2(r[1, 0], r[0, 0])) == pytest.approx(30.0, abs=1e-4)
+    with pytest.raises(ValueError, match="up axis 'x'"):
+        NatNetDecoder(up_axis="x")
