@@ -14,6 +14,7 @@ from shapely.geometry import LineString, Point, Polygon
 from services.bus import messages as m
 from services.robot_bridge import stretch_model as sm
 
+BOUNDARY_SLACK_M = 0.001
 STALE_AFTER_NS = 5_000_000_000
 """A command stamped this much before the bridge's clock is refused as stale."""
 
@@ -84,15 +85,19 @@ def check_base(waypoints: list[tuple[float, float, float]], start: m.BaseState,
             return f"trajectory.base[{i}] {wp} is not finite"
     if boundary is None:
         return "trajectory.base: no scene loaded, so no environment boundary to drive in"
-    free = Polygon(boundary).buffer(-limits.robot_radius_m)
+    # a millimetre of slack: planned paths run along the eroded boundary itself
+    free = Polygon(boundary).buffer(-limits.robot_radius_m + BOUNDARY_SLACK_M)
     for i, (x, y, _theta) in enumerate(waypoints):
         if not free.covers(Point(x, y)):
             return (f"trajectory.base[{i}] ({x:.3f}, {y:.3f}) puts the robot "
                     f"(radius {limits.robot_radius_m} m) outside the environment boundary")
-    points = [(start.x, start.y)] + [(x, y) for x, y, _ in waypoints]
+    points = [(x, y) for x, y, _ in waypoints]
+    if free.covers(Point(start.x, start.y)):
+        points.insert(0, (start.x, start.y))  # a robot already too near a wall may still drive away
+    offset = len(waypoints) - len(points) + 1
     for i in range(len(points) - 1):
         if points[i] != points[i + 1] and not free.covers(LineString([points[i], points[i + 1]])):
-            return f"trajectory.base: the path to waypoint {i} leaves the environment boundary"
+            return f"trajectory.base: the path to waypoint {i + offset} leaves the environment boundary"
     return None
 
 

@@ -30,6 +30,7 @@ from services.robot_bridge.backend import BACKENDS, BackendOptions, BackendUnava
 from services.robot_bridge.events import EventError, ScheduledEvent, check_event_objects, due, parse_event
 from services.robot_bridge.pacing import Pacer
 from services.robot_bridge.safety import CommandContext, check_command
+from services.robot_bridge.stretch_backend import MocapPose, StretchBodyBackend
 from services.scene.load import SceneError, load_scene, scene_from_dict
 from services.scene.model import Scene, SimFaults
 
@@ -238,6 +239,10 @@ def run_bridge(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_COMMAND, service.on_command)
         if scene is None and backend.simulated:
             bus.subscribe(m.SCENE, service.on_scene)
+        if isinstance(backend, StretchBodyBackend):  # measure the base with mocap when it reports
+            mocap = MocapPose()
+            backend.pose_source = mocap
+            bus.subscribe(m.WORLD_STATE, mocap.update)
 
         def on_liveliness(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:

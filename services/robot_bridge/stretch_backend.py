@@ -21,6 +21,8 @@ re-measured after each waypoint and corrected while outside the thresholds.
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections.abc import Callable, Generator
 from typing import Any
 
@@ -63,6 +65,30 @@ def pct_to_aperture(pct: float) -> float:
     return pct / PCT_PER_M
 
 
+class MocapPose:
+    """The robot's pose as the world state (motion capture) last reported it, while it is fresh.
+
+    Odometry drifts; mocap does not. The backend measures with this when it has a
+    recent report and falls back to odometry when mocap goes quiet.
+    """
+
+    def __init__(self, max_age_s: float = 0.5, monotonic: Callable[[], float] = time.monotonic) -> None:
+        self.max_age_s = max_age_s
+        self._monotonic = monotonic
+        self._lock = threading.Lock()
+        self._latest: tuple[m.BaseState, float] | None = None
+
+    def update(self, msg: m.WorldState) -> None:
+        with self._lock:
+            self._latest = (msg.robot, self._monotonic())
+
+    def __call__(self) -> m.BaseState | None:
+        with self._lock:
+            if self._latest is None or self._monotonic() - self._latest[1] > self.max_age_s:
+                return None
+            return self._latest[0]
+
+
 class StretchBodyBackend:
     """Drives a stretch_body Robot (or anything with its API, e.g. a test fake) at the bridge's rate."""
 
@@ -74,7 +100,7 @@ class StretchBodyBackend:
         self.scene = scene
         start = scene.robot.pose if scene is not None else None
         self._origin = m.BaseState(x=start.x, y=start.y, theta=start.theta) if start else m.BaseState(0, 0, 0)
-        self._pose_source = pose_source
+        self.pose_source = pose_source
         self._objects = {o.name: o for o in scene.objects} if scene else {}
         self._dt = [0.02]
         self._job: Generator[None, None, tuple[str, str]] | None = None
@@ -163,8 +189,8 @@ class StretchBodyBackend:
 
     def pose(self, status: dict[str, Any] | None = None) -> m.BaseState:
         """The measured base pose in the world: mocap if given, else odometry from the start pose."""
-        if self._pose_source is not None:
-            measured = self._pose_source()
+        if self.pose_source is not None:
+            measured = self.pose_source()
             if measured is not None:
                 return measured
         base = (status or self.robot.get_status())["base"]

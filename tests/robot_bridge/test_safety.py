@@ -86,6 +86,14 @@ def test_bad_commands_are_refused_with_the_reason(cmd, ctx, expected):
     assert reason is not None and expected in reason
 
 
+def test_a_robot_too_near_a_wall_may_drive_away_but_not_along_it():
+    near = {"base": m.BaseState(x=0.1, y=1.0, theta=0.0)}
+    assert check_command(command(trajectory=traj(base=[(1.0, 1.0, 0.0)])), context(**near)) is None
+    along = command(trajectory=traj(base=[(1.0, 1.0, 0.0), (1.0, 3.0, 0.0), (0.1, 3.0, 0.0)]))
+    reason = check_command(along, context(**near))
+    assert reason is not None and "trajectory.base[2]" in reason
+
+
 def test_removed_object_is_unknown_to_the_simulator_context():
     sim = SimStretch(kitchen())
     sim.world.bodies["ladle"].present = False

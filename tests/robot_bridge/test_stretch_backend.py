@@ -13,7 +13,12 @@ from services.robot_bridge.backend import BackendUnavailable
 from services.robot_bridge.base_controller import HEADING_THRESHOLD_RAD, POSITION_THRESHOLD_M
 from services.robot_bridge.geometry import wrap_angle
 from services.robot_bridge.sim_backend import SimStretch
-from services.robot_bridge.stretch_backend import GRIP_SQUEEZE_M, StretchBodyBackend, aperture_to_pct
+from services.robot_bridge.stretch_backend import (
+    GRIP_SQUEEZE_M,
+    MocapPose,
+    StretchBodyBackend,
+    aperture_to_pct,
+)
 from tests.robot_bridge.fake_stretch_body import FakeStretch
 from tests.robot_bridge.fixtures import DT_S, REPO, kitchen
 
@@ -139,3 +144,32 @@ def test_tamp_bridge_backend_stretch_fails_at_once_with_one_line():
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     assert "stretch_body" in lines[0] and "pip install" in lines[0]
+
+
+def test_the_base_is_measured_with_the_pose_source_when_it_has_one():
+    backend, robot = stretch()
+    assert backend.state().base == m.BaseState(x=1.0, y=1.0, theta=0.0)  # odometry from the start pose
+
+    def mocap() -> m.BaseState:  # the robot really started turned by 0.1 rad
+        odo = robot.get_status()["base"]
+        return m.BaseState(x=1.0 + odo["x"], y=1.0 + odo["y"], theta=0.1 + odo["theta"])
+
+    backend.pose_source = mocap
+    [outcome] = run(backend, m.RobotCommand(command_id="c", kind="trajectory",
+                                            trajectory=m.Trajectory(base=[(1.0, 1.0, 0.6)])))
+    assert outcome.status == "succeeded", outcome.reason
+    [turn] = [c[1] for c in robot.calls if c[0] == "base.rotate_by"]
+    assert turn == pytest.approx(0.5)  # computed from the measured heading, not odometry's
+
+
+def test_mocap_pose_is_used_only_while_fresh():
+    now = [0.0]
+    mocap = MocapPose(max_age_s=0.5, monotonic=lambda: now[0])
+    assert mocap() is None
+    seen = m.BaseState(x=1.1, y=0.95, theta=0.1)
+    mocap.update(m.WorldState(revision=1, robot=seen, arm=m.ArmState(), objects=[], facts=[]))
+    assert mocap() == seen
+    now[0] = 0.4
+    assert mocap() == seen
+    now[0] = 0.6
+    assert mocap() is None
