@@ -73,22 +73,29 @@ class LogPublisher:
 
 
 class StatusLine:
-    """A one-line progress report on stderr, refreshed at most ten times a second."""
+    """Progress on stderr: a line rewritten ten times a second on a terminal, a line every 5 s otherwise."""
 
-    def __init__(self, enabled: bool) -> None:
+    def __init__(self, enabled: bool, tty: bool) -> None:
         self.enabled = enabled
-        self._last = 0.0
+        self.tty = tty
+        self._period_s = 0.1 if tty else 5.0
+        self._last = time.monotonic()
 
     def __call__(self, progress: PlaybackProgress) -> None:
         now = time.monotonic()
-        if not self.enabled or (now - self._last < 0.1 and progress.sent % progress.total):
+        if not self.enabled or now - self._last < self._period_s:
             return
         self._last = now
         loop = f" loop {progress.loop + 1}" if progress.loop else ""
         done = (progress.sent - 1) % progress.total + 1
-        sys.stderr.write(f"\rtamp replay: {done}/{progress.total} messages{loop}, "
-                         f"sim time {progress.sim_time_ns / 1e9:.3f} s   ")
+        text = (f"tamp replay: {done}/{progress.total} messages{loop}, "
+                f"sim time {progress.sim_time_ns / 1e9:.3f} s")
+        sys.stderr.write(f"\r{text}   " if self.tty else f"{text}\n")
         sys.stderr.flush()
+
+    def end(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
 
 
 def run_replay(args: argparse.Namespace) -> int:
@@ -116,7 +123,7 @@ def run_replay(args: argparse.Namespace) -> int:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
-    status = StatusLine(enabled=not args.quiet)
+    status = StatusLine(enabled=not args.quiet, tty=sys.stderr.isatty())
     try:
         publisher = LogPublisher(bus, selected)
         if args.wait_subscribers > 0 and not publisher.wait_for_subscribers(args.wait_subscribers, stop):
@@ -127,8 +134,7 @@ def run_replay(args: argparse.Namespace) -> int:
         publisher.close()
     finally:
         bus.close()
-    if status.enabled:
-        sys.stderr.write("\n")
+    status.end()
     print(f"tamp replay: sent {sent} messages"
           f"{' (stopped)' if stop.is_set() else ''}", file=sys.stderr)
     if stop.is_set():
