@@ -1,0 +1,111 @@
+"""The real `tamp motion` process on a real Zenoh router: a request over the bus gets its reply."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from services.bus import messages as m
+from services.bus.clock import ManualClock
+from services.bus.config import BusOptions, build_config
+from services.bus.router import router_config, run_router
+from services.bus.session import Bus
+from services.motion.primitives import plan_motion
+from tests.motion.worlds import box, request, world
+
+TIMEOUT_S = 20.0
+
+
+def free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def router():
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    stop = threading.Event()
+    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
+    thread.start()
+    port = int(endpoint.rsplit(":", 1)[1])
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:  # wait until the router listens (a condition, not a fixed sleep)
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            break
+        except OSError:
+            stop.wait(0.05)
+    yield endpoint
+    stop.set()
+    thread.join(5)
+
+
+def stop_process(proc: subprocess.Popen) -> str:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.stderr.read() if proc.stderr else ""
+
+
+def test_motion_process_answers_requests_in_order(router):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "motion", "-e", router],
+        cwd=os.getcwd(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    bus = Bus("probe", build_config(BusOptions(connect=[router])), clock=ManualClock())
+    replies: list[m.MotionReply] = []
+    cond = threading.Condition()
+
+    def on_reply(msg: m.MotionReply) -> None:
+        with cond:
+            replies.append(msg)
+            cond.notify_all()
+
+    objects = [
+        box("table", 2.0, 2.0, (0.8, 0.8, 0.6)),
+        box("cup", 2.0, 1.75, (0.06, 0.06, 0.1), z=0.6, affordances=[{"name": "liquid"}]),
+    ]
+    good = request("gofromto idle loc1 cup loc1", world(objects), seed=3)
+    good.request_id = "a"
+    bad = request("fly cup", world(objects))
+    bad.request_id = "b"
+    try:
+        bus.subscribe(m.MOTION_REPLY, on_reply)
+        assert bus.wait_for_services({"motion"}, 10) == set(), stop_process(proc)
+        # the service may still be wiring its subscriber right after its token: resend until answered
+        with cond:
+            for _ in range(int(TIMEOUT_S / 0.5)):
+                if any(r.request_id == "a" for r in replies):
+                    break
+                bus.publish(m.MOTION_REQUEST, good)
+                cond.wait_for(lambda: any(r.request_id == "a" for r in replies), timeout=0.5)
+        bus.publish(m.MOTION_REQUEST, bad)
+        with cond:
+            assert cond.wait_for(lambda: any(r.request_id == "b" for r in replies), timeout=TIMEOUT_S)
+    finally:
+        bus.close()
+        err = stop_process(proc)
+    assert proc.returncode == 0, err
+    first = next(r for r in replies if r.request_id == "a")
+    assert first.header.sender == "motion"
+    assert first.feasible and first.request is not None and first.request.step == good.step
+    expected = plan_motion(good)  # the service computes exactly what the library does
+    assert first.trajectory == expected.trajectory and first.end_robot == expected.end_robot
+    last = next(r for r in replies if r.request_id == "b")
+    assert not last.feasible and last.stage == "bad_step"
+    assert replies.index(last) > replies.index(first)
