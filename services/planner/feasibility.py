@@ -190,6 +190,9 @@ class _StateAwareLoop(_Loop):
         blocked: set[tuple[tuple[int, ...], str]] = set()
         for _ in range(max_iterations):
             found = uniform_cost(task, blocked)
+            if found.path is None and found.limit_reached:
+                return self.result("infeasible", [], 0, [],
+                                   f"state search gave up after {found.expanded} states (limit)")
             if found.path is None:
                 base = explain_infeasible(self.scene, self.state, [], "search exhausted")
                 if blocked:

@@ -122,6 +122,7 @@ class SearchResult:
     path: list[tuple[State, Operator]] | None
     cost: int
     expanded: int
+    limit_reached: bool = False
 
 
 def uniform_cost(task: SasTask, blocked: set[tuple[State, str]] = frozenset(),  # type: ignore[assignment]
@@ -146,7 +147,7 @@ def uniform_cost(task: SasTask, blocked: set[tuple[State, str]] = frozenset(),  
                 node = prev
             return SearchResult(path[::-1], g, len(closed))
         if len(closed) >= max_expansions:
-            break
+            return SearchResult(None, 0, len(closed), limit_reached=True)
         for op in task.operators:
             if not op.applicable(state) or (state, op.name) in blocked:
                 continue

@@ -67,3 +67,14 @@ def test_bad_scene_exit_2_one_line(tmp_path: Path) -> None:
 def test_missing_file_exit_2() -> None:
     proc = tamp("no/such/scene.json")
     assert proc.returncode == 2 and "cannot read file" in proc.stderr
+
+
+def test_motion_checked_json_and_plot(tmp_path: Path) -> None:
+    png = tmp_path / "plan.png"
+    proc = tamp(str(ROOT / "scenes" / "soup_demo3.json"), "--json", "--plot", str(png))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["motion_checked"] and doc["plan"][0] == "gofromto idle loc1 cup loc1"
+    assert doc["constraints"] == [["man_disable", "idle", "ladle"]]
+    assert len(doc["motions"]) == 7 and doc["motions"][0]["base"], "every step has its motion"
+    assert png.read_bytes().startswith(b"\x89PNG")
