@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from services.robot_bridge import stretch_model as sm
 from services.robot_bridge.base_controller import (
@@ -112,3 +114,13 @@ def test_alignment_error_stays_within_threshold_and_repeats_with_the_seed():
     run(follow_waypoints(perfect, [(1.0, 1.0, 1.0)], DT), perfect)
     assert abs(wrap_angle(first[2] - perfect.theta)) > 1e-3 or math.hypot(first[0] - perfect.x,
                                                                            first[1] - perfect.y) > 1e-3
+
+
+@settings(max_examples=25, deadline=None)
+@given(x=st.floats(-2.0, 2.0), y=st.floats(-2.0, 2.0), theta=st.floats(-math.pi, math.pi),
+       start_theta=st.floats(-math.pi, math.pi), drift=st.sampled_from([0.0, 0.01, 0.03]))
+def test_any_waypoint_is_reached_from_any_heading(x, y, theta, start_theta, drift):
+    drive = make_drive(theta=start_theta, rotation_drift_m_per_rad=drift)
+    assert run(follow_waypoints(drive, [(x, y, theta)], DT), drive) is None
+    assert math.hypot(drive.x - x, drive.y - y) <= POSITION_THRESHOLD_M
+    assert abs(wrap_angle(drive.theta - theta)) <= HEADING_THRESHOLD_RAD
