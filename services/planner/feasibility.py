@@ -88,24 +88,25 @@ def failing_pair(step: str, sim: SimState) -> tuple[str, str]:
 
 def plan_feasible(scene: Scene, check_step: CheckStep | None = None, *, mode: Mode = "paper",
                   max_iterations: int = 10, state: SymbolicState | None = None, seed: int = 0,
-                  planner: Planner | None = None) -> FeasibilityResult:
+                  planner: Planner | None = None, start: MotionWorld | None = None) -> FeasibilityResult:
     """Plan, check each step from the state the previous ones leave, constrain and replan (bounded).
 
     check_step None accepts every step (symbolic planning only). Step i of a plan
     is checked with seed ``seed + i`` so a plan prefix always gets the same motions.
+    start: the live world to check from when replanning (None: the scene's start poses).
     """
     if mode not in MODES:
         raise ValueError(f"unknown feasibility mode {mode!r} (known: {', '.join(MODES)})")
     state = state if state is not None else initial_state(scene)
     loop = _PaperLoop if mode == "paper" else _StateAwareLoop
-    return loop(scene, check_step, state, seed, planner or default_planner()).run(max_iterations)
+    return loop(scene, check_step, state, seed, planner or default_planner(), start).run(max_iterations)
 
 
 class _Loop:
     """Shared parts: checking a plan step by step from a carried-forward SimState."""
 
     def __init__(self, scene: Scene, check_step: CheckStep | None, state: SymbolicState, seed: int,
-                 planner: Planner) -> None:
+                 planner: Planner, start: MotionWorld | None) -> None:
         self.scene = scene
         self.scene_dict: dict[str, Any] = scene_to_dict(scene)
         self.check_step = check_step
@@ -115,10 +116,14 @@ class _Loop:
         self.iterations: list[PlanIteration] = []
         self.constraints: list[list[str]] = []
         self._cache: dict[tuple[str, ...], MotionReply] = {}
+        self.start = start
 
     def check_plan(self, plan: list[str]) -> tuple[list[MotionReply], int | None, SimState]:
         """Motions of the feasible prefix, the failing index (None: all feasible), state before it."""
-        sim = SimState.initial(self.scene, self.state)
+        if self.start is not None:
+            sim = SimState.from_motion_world(self.start, self.state)
+        else:
+            sim = SimState.initial(self.scene, self.state)
         replies: list[MotionReply] = []
         for i, step in enumerate(plan):
             if self.check_step is None:

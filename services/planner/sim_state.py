@@ -63,6 +63,15 @@ class SimState:
             sim._attach(sim.symbolic.held)
         return sim
 
+    @classmethod
+    def from_motion_world(cls, world: MotionWorld, state: SymbolicState) -> SimState:
+        """Start from a live snapshot (replanning): its robot, arm and object poses, held object attached."""
+        poses = {o.name: o.pose for o in world.objects}
+        sim = cls(symbolic=state.copy(), robot=world.robot, arm=world.arm, poses=poses)
+        if sim.symbolic.held is not None and sim.symbolic.held in poses:
+            sim._attach(sim.symbolic.held)
+        return sim
+
     def copy(self) -> SimState:
         """An independent copy (poses are immutable values, dicts and lists copied)."""
         return SimState(

@@ -188,3 +188,29 @@ def test_ungrip_failure_disables_where_it_was_brought(scene) -> None:
 def test_symbolic_only_without_checker(scene) -> None:
     result = plan_feasible(scene("soup_demo2"), None)
     assert result.status == "solved" and len(result.plan) == 5 and result.motions == []
+
+
+def test_replanning_checks_from_the_live_world(scene) -> None:
+    from services.bus.messages import ObjectState, Pose
+
+    s = scene("soup_demo1")
+    state = SimState.initial(s).symbolic
+    state.held, state.held_loc, state.at = "ladle", "loc1", ("ladle", "loc1")
+    live = MotionWorld(
+        scene={},
+        robot=BaseState(2.0, 2.0, 1.0),
+        arm=ArmState(0.8, 0.2),
+        objects=[ObjectState(name="ladle", pose=Pose(position=(2.1, 2.2, 0.8)))],
+        held="ladle",
+        held_loc=1,
+    )
+    seen: list[MotionWorld] = []
+
+    def check(step, world, seed):
+        seen.append(world)
+        return reply(step, True)
+
+    result = plan_feasible(s, check, state=state, start=live)
+    assert result.status == "solved" and result.plan[0] == "move ladle loc1 pot loc1"
+    assert seen[0].robot == live.robot and seen[0].held == "ladle"
+    assert next(o for o in seen[0].objects if o.name == "ladle").pose.position == (2.1, 2.2, 0.8)
