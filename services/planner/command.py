@@ -89,8 +89,9 @@ def result_to_json(result: FeasibilityResult, motion_checked: bool) -> dict[str,
         ],
         "constraints": result.constraints,
         "motions": [
-            {"step": r.step, "base": [list(p) for p in r.trajectory.base],
-             "arm": [list(p) for p in r.trajectory.arm], "gripper": r.trajectory.gripper_m}
+            {"step": r.step, "pre_arm": [list(p) for p in r.trajectory.pre_arm],
+             "base": [list(p) for p in r.trajectory.base], "arm": [list(p) for p in r.trajectory.arm],
+             "gripper": r.trajectory.gripper_m, "gripper_first": r.trajectory.gripper_first}
             for r in result.motions
         ],
         "motion_checked": motion_checked,
