@@ -52,17 +52,20 @@ class Carried:
     name: str
     vertices_m: np.ndarray
     tip_m: np.ndarray
-    sweeps: dict[tuple[float, float], Hull | None] = field(default_factory=dict, compare=False, repr=False)
+    sweeps: dict[tuple[float, float, float], Hull | None] = field(
+        default_factory=dict, compare=False, repr=False
+    )
 
-    def sweep(self, delta_z_m: float, delta_d_m: float) -> Hull | None:
-        """The hull the object sweeps for an arm move by (dz, dd), relative to the start's gripper point.
+    def sweep(self, delta_z_m: float, delta_d_m: float, forward_m: float = 0.0) -> Hull | None:
+        """The hull the object sweeps for an arm move by (dz, dd) (and a base drive forward_m along
+        base +x), relative to the start's gripper point.
 
         The same move swept from any start is the same shape, so hulls are reused across the
         lift search (the world-frame placement is a transform).
         """
-        key = (round(delta_z_m, 6), round(delta_d_m, 6))
+        key = (round(delta_z_m, 6), round(delta_d_m, 6), round(forward_m, 6))
         if key not in self.sweeps:
-            shift = np.array([0.0, -key[1], key[0]])
+            shift = np.array([key[2], -key[1], key[0]])
             self.sweeps[key] = convex_hull(np.vstack([self.vertices_m, self.vertices_m + shift]))
         return self.sweeps[key]
 
@@ -140,30 +143,35 @@ def _base_box(
     return box_query(np.array([x[1] - x[0], y[1] - y[0], z[1] - z[0]]), tf)
 
 
-def robot_queries(base: BaseState, a: tuple[float, float], b: tuple[float, float]) -> list[Query]:
-    """Swept volumes of the arm tube and the gripper moving from (lift, ext) a to b."""
+def robot_queries(
+    base: BaseState, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0
+) -> list[Query]:
+    """Swept volumes of the arm tube and the gripper moving from (lift, ext) a to b
+    (or, with forward_m, held at a while the base drives forward_m along its +x)."""
     c = ARM_CLEARANCE_M
+    f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
     d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
     tube = _base_box(
         base,
-        (st.ARM_TUBE_X_M[0] - c, st.ARM_TUBE_X_M[1] + c),
+        (st.ARM_TUBE_X_M[0] - c, st.ARM_TUBE_X_M[1] + c + f),
         (-(st.ARM_TUBE_FRONT_Y_M + d_hi) - c, -st.ARM_TUBE_BACK_Y_M),
         (z_lo + st.ARM_TUBE_Z_OFFSET_M[0] - c, z_hi + st.ARM_TUBE_Z_OFFSET_M[1] + c),
     )
     gripper = _base_box(
         base,
-        (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c),
+        (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c + f),
         (-(st.GRIPPER_BOX_Y_M[1] + d_hi) - c, -(st.GRIPPER_BOX_Y_M[0] + d_lo) + c),
         (z_lo + st.GRIPPER_BOX_Z_OFFSET_M[0] - c, z_hi + st.GRIPPER_BOX_Z_OFFSET_M[1] + c),
     )
     return [tube, gripper]
 
 
-def _tool_query(
-    base: BaseState, carried: Carried, a: tuple[float, float], b: tuple[float, float]
+def tool_query(
+    base: BaseState, carried: Carried, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0
 ) -> Query | None:
-    hull = carried.sweep(b[0] - a[0], b[1] - a[1])
+    """The held object's swept hull for an arm move a -> b (or a base drive of forward_m at a)."""
+    hull = carried.sweep(b[0] - a[0], b[1] - a[1], forward_m)
     if hull is None:
         return None
     c, s = math.cos(base.theta), math.sin(base.theta)
@@ -198,7 +206,7 @@ def segment_hit(
     if hit:
         hits.append(hit)
     if carried is not None:
-        tool = _tool_query(base, carried, a, b)
+        tool = tool_query(base, carried, a, b)
         tool_exclude = exclude | {carried.name} | ({tip_only} if tip_only else set())
         if tool is not None:
             hit = world.first_hit([tool], frozenset(tool_exclude))

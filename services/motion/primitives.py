@@ -32,8 +32,10 @@ from services.motion.arm import (
     headings,
     reach_range_m,
     retract_waypoints,
+    segment_hit,
     tip_world,
 )
+from services.motion.drive import drive_hit
 from services.motion.geometry import (
     ObjectGeometry,
     parse_location,
@@ -62,6 +64,9 @@ GRASP_ALIGN_TOL_RAD = math.radians(20.0)
 """An object longer than the gripper opens is grasped across its narrow side: its long axis
 must run along the arm (the fingers close along base x) within this angle."""
 REACH_MARGIN_M = 0.02
+DRIVE_RAISE_STEP_M = 0.05
+"""If the tucked arm would hit something while the base turns or drives, the drive height is
+raised in these steps (up to the lift's top) before the base pose is given up."""
 """Slack on the reach annulus when prefiltering samples (the exact test follows)."""
 IDLE = "idle"
 """The pseudo-object of the robot's start (FROM of the first gofromto)."""
@@ -201,6 +206,8 @@ class _Step:
             with np.errstate(invalid="ignore"):
                 return np.abs(arm_axis(theta) @ long_axis) >= math.cos(GRASP_ALIGN_TOL_RAD)
 
+        goal_used = [goal]
+
         def attempt(base: BaseState, rise_base: BaseState | None = None) -> ArmResult:
             if not aligned(np.array([[base.x, base.y]]))[0]:
                 key = ("reach", "")
@@ -229,6 +236,7 @@ class _Step:
                     rise_memo=rise_memo if rise_base else None,
                 )
                 if res.reachable or res.stage != "arm_collision" or res.obstacle != target:
+                    goal_used[0] = aim_at
                     break
             if not res.reachable:
                 failures[(res.stage, res.obstacle)] += 1
@@ -236,47 +244,87 @@ class _Step:
             return res
 
         current = self.base
-        res = attempt(current)
-        path: list[tuple[float, float, float]] | None = None
-        if res.reachable:
-            path = [(current.x, current.y, current.theta), (current.x, current.y, res.theta)]
-        else:
-            region = reachable_region(self.derived.free_space, (current.x, current.y))
-            lo, hi = reach_range_m(tip)
-            candidates = sample_base_pose(
-                (current.x, current.y),
-                region,
-                (float(goal[0]), float(goal[1])),
-                self.rng,
-                MAX_SAMPLES,
-                (max(lo - REACH_MARGIN_M, 0.0), hi + REACH_MARGIN_M),
-                accept=aligned,
-            )
-            for cx, cy in candidates:
-                res = attempt(BaseState(float(cx), float(cy), current.theta), rise_base=current)
-                self.samples.append((float(cx), float(cy), res.theta))
-                if not res.reachable:
-                    continue
-                path = shortest_base_path(
-                    (current.x, current.y, current.theta),
-                    (float(cx), float(cy), res.theta),
-                    self.derived.roadmap,
-                )
-                if path is not None:
+
+        def plan_drive(res: ArmResult, path: list[tuple[float, float, float]]) -> Motion | None:
+            """Check turning and driving with the arm tucked; raise the arm for the drive if that helps."""
+            end_base = BaseState(*path[-1])
+            pre_arm, arm = list(pre.waypoints), list(res.waypoints)
+            drives = math.hypot(end_base.x - current.x, end_base.y - current.y) > 1e-9
+            if drives and arm and abs(arm[0][1] - start_arm[1]) < 1e-9:
+                pre_arm.append(arm.pop(0))  # the rise to the clear height happens before driving
+            drive_arm = pre_arm[-1] if pre_arm else start_arm
+            hit = drive_hit(self.derived.collision, path, drive_arm, carried, exclude)
+            z_drive = drive_arm[0]
+            while hit is not None and drives:
+                z_drive = round(z_drive + DRIVE_RAISE_STEP_M, 6)
+                if z_drive > st.LIFT_MAX_M + 1e-9:
                     break
+                cfg = (z_drive, start_arm[1])
+                if segment_hit(
+                    self.derived.collision, current, start_arm, cfg, carried, exclude
+                ) or drive_hit(self.derived.collision, path, cfg, carried, exclude):
+                    continue
+                lowered = arm_waypoints(
+                    end_base,
+                    tip,
+                    goal_used[0],
+                    self.derived.collision,
+                    case,  # type: ignore[arg-type]
+                    start_arm=cfg,
+                    carried=carried,
+                    target=target,
+                    exclude=exclude,
+                )
+                if lowered.reachable:
+                    pre_arm, arm, hit = [*pre.waypoints, cfg], list(lowered.waypoints), None
+            if hit is not None:
+                key = ("arm_collision", hit)
+                failures[key] += 1
+                reasons.setdefault(key, f"turning or driving with the arm tucked hits {hit}")
+                return None
+            end_arm = arm[-1] if arm else drive_arm
+            return Motion(
+                Trajectory(base=path, arm=arm, pre_arm=pre_arm),
+                end_base,
+                end_arm,
+                self.gripper_m,
+                self.samples,
+            )
+
+        res = attempt(current)
+        if res.reachable:
+            motion = plan_drive(
+                res, [(current.x, current.y, current.theta), (current.x, current.y, res.theta)]
+            )
+            if motion is not None:
+                return motion
+        region = reachable_region(self.derived.free_space, (current.x, current.y))
+        lo, hi = reach_range_m(tip)
+        candidates = sample_base_pose(
+            (current.x, current.y),
+            region,
+            (float(goal[0]), float(goal[1])),
+            self.rng,
+            MAX_SAMPLES,
+            (max(lo - REACH_MARGIN_M, 0.0), hi + REACH_MARGIN_M),
+            accept=aligned,
+        )
+        for cx, cy in candidates:
+            res = attempt(BaseState(float(cx), float(cy), current.theta), rise_base=current)
+            self.samples.append((float(cx), float(cy), res.theta))
+            if not res.reachable:
+                continue
+            path = shortest_base_path(
+                (current.x, current.y, current.theta), (float(cx), float(cy), res.theta), self.derived.roadmap
+            )
+            if path is None:
                 failures[("base_pose", "")] += 1
                 reasons.setdefault(("base_pose", ""), "no base path to the sampled pose")
-            if path is None:
-                raise self._failure(failures, reasons, target, len(candidates))
-        end_base = BaseState(*path[-1])
-        end_arm = res.waypoints[-1] if res.waypoints else start_arm
-        pre_arm, arm = list(pre.waypoints), list(res.waypoints)
-        drives = math.hypot(end_base.x - current.x, end_base.y - current.y) > 1e-9
-        if drives and arm and abs(arm[0][1] - start_arm[1]) < 1e-9:
-            pre_arm.append(arm.pop(0))  # the rise to the clear height happens before driving
-        return Motion(
-            Trajectory(base=path, arm=arm, pre_arm=pre_arm), end_base, end_arm, self.gripper_m, self.samples
-        )
+                continue
+            motion = plan_drive(res, path)
+            if motion is not None:
+                return motion
+        raise self._failure(failures, reasons, target, len(candidates))
 
     def _pre_retract(self, carried: Carried | None, exclude: frozenset[str]) -> ArmResult:
         """Raise/retract at the current pose before driving (out of a container the tip is in)."""

@@ -233,6 +233,38 @@ def check_reply(reply: m.MotionReply) -> list[str]:
     end = reply.end_robot
     assert end is not None
     check_phase(end, arm_start, list(traj.arm), "arm")
+    # the base drives with the arm tucked at its pre_arm height: turns in place, drives facing the travel
+    drive_cfg = traj.pre_arm[-1] if traj.pre_arm else start
+    poses = []
+    if traj.base:
+        x, y, heading = traj.base[0]
+        targets = [(q[0], q[1], None) for q in traj.base[1:]] + [
+            (traj.base[-1][0], traj.base[-1][1], traj.base[-1][2])
+        ]
+        for qx, qy, qtheta in targets:
+            length = math.hypot(qx - x, qy - y)
+            want = (
+                math.atan2(qy - y, qx - x) if length > 1e-9 else (qtheta if qtheta is not None else heading)
+            )
+            turn = math.atan2(math.sin(want - heading), math.cos(want - heading))
+            n = max(1, math.ceil(abs(turn) / math.radians(2)))
+            poses += [m.BaseState(x, y, heading + turn * i / n) for i in range(n + 1)]
+            n = max(1, math.ceil(length / 0.01))
+            poses += [m.BaseState(x + (qx - x) * i / n, y + (qy - y) * i / n, want) for i in range(n + 1)]
+            x, y, heading = qx, qy, want
+    for pose in poses:
+        grip = gripper_world(pose, *drive_cfg)
+        tool = None
+        if held_obb is not None:
+            rot = base_matrix(pose)
+            tool = OBB(grip + rot @ held_obb[0], rot @ held_obb[1], held_obb[2])
+        for name, parts in obstacles.items():
+            for part in parts:
+                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg)) or (
+                    tool is not None and overlap(tool, part)
+                ):
+                    problems.append(f"driving at ({pose.x:.2f}, {pose.y:.2f}, {pose.theta:.2f}) hits {name}")
+                    return problems
     # the base itself: its disc keeps off every footprint along the path
     for (x0, y0, _), (x1, y1, _) in zip(traj.base, traj.base[1:], strict=False):
         n = max(1, math.ceil(math.hypot(x1 - x0, y1 - y0) / 0.02))

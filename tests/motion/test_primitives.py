@@ -182,3 +182,30 @@ def test_invalid_scene_in_the_request_is_infeasible():
     w.scene = {"name": "x", "robot": {}}  # missing fields
     reply = plan_motion(request("ungrip ladle", w))
     assert not reply.feasible and reply.stage == "bad_step" and "scene" in reply.reason
+
+
+def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatch):
+    # the shelf (taller than the lift) is on the robot's right, where the retracted gripper sticks out
+    # 0.38 m from the base centre, while the alley lets the base pass 0.3 m from it
+    objects = [
+        box("shelf", 2.0, 0.5, (1.6, 0.4, 1.5)),
+        box("table", 3.45, 1.3, (0.4, 0.4, 0.6)),
+        box("cup", 3.45, 1.3, (0.06, 0.06, 0.1), z=0.6, affordances=[{"name": "liquid"}]),
+    ]
+    w = world(objects, robot=(0.5, 1.0, 0.0))
+    careless = None
+    import services.motion.primitives as primitives
+
+    with monkeypatch.context() as patch:
+        patch.setattr(primitives, "drive_hit", lambda *a, **k: None)
+        for seed in range(6):
+            reply = plan_motion(request("gofromto idle loc1 cup loc1", w, seed=seed))
+            if reply.feasible and any("driving" in p for p in check_reply(reply)):
+                careless = seed
+                break
+    assert careless is not None  # without the drive check the planner would plan through the shelf
+    reply = plan_motion(request("gofromto idle loc1 cup loc1", w, seed=careless))
+    if reply.feasible:
+        assert check_reply(reply) == []
+    else:
+        assert reply.stage == "arm_collision" and reply.object == "shelf"
