@@ -88,3 +88,29 @@ def test_heading_puts_the_goal_on_the_arm_line():
     gripper = st.gripper_position(BaseState(1.0, 1.0, theta), lift, ext)
     assert np.allclose(gripper, goal, atol=1e-9)
     assert math.isfinite(theta)
+
+
+def test_a_mesh_obstacle_blocks_like_the_box_it_models(tmp_path):
+    import trimesh
+
+    path = tmp_path / "crate.stl"
+    mesh = trimesh.creation.box(extents=(0.3, 0.1, 0.5))
+    mesh.apply_translation((0, 0, 0.25))  # mesh frame: z = 0 at the bottom
+    mesh.export(path)
+    base = BaseState(2.0, 2.05, 0.0)
+    results = []
+    for shape in ("box", {"mesh": str(path)}):
+        crate = box("crate", 2.0, 1.6, (0.3, 0.1, 0.5), shape=shape)
+        derived = derive_world(world([crate]))
+        # behind the crate: below its top the arm tube would have to pass through it; just above, it clears
+        results.append(
+            [
+                arm_waypoints(base, np.zeros(3), np.array([2.0, 1.25, z]), derived.collision, "reach")
+                for z in (0.3, 0.56)
+            ]
+        )
+    (box_low, box_high), (mesh_low, mesh_high) = results
+    assert not box_low.reachable and box_low.obstacle == "crate"
+    assert not mesh_low.reachable and mesh_low.obstacle == "crate"
+    assert box_high.reachable and mesh_high.reachable
+    assert mesh_high.waypoints == box_high.waypoints
