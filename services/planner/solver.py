@@ -99,35 +99,54 @@ class WarmSolver:
             return out.getvalue(), log.getvalue()
 
     def solve(self, domain_text: str, problem_text: str) -> SolveResult:
-        """Translate in-process, search in a subprocess, return the optimal plan or infeasible."""
-        sas, log = self.translate(domain_text, problem_text)
-        unsolvable = re.search(r"^(.*)! Generating unsolvable task", log, re.M)
-        if unsolvable:
-            return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
-        return self.search_sas(sas)
+        """Translate in-process, search in a subprocess, return the optimal plan or infeasible.
+
+        The search process is started first, so that its start-up (loading a large
+        binary) overlaps the translation on another core.
+        """
+        with tempfile.TemporaryDirectory(prefix="tamp-fd-") as tmp:
+            proc = self._start_search(tmp)
+            try:
+                sas, log = self.translate(domain_text, problem_text)
+            except BaseException:
+                _discard(proc)
+                raise
+            unsolvable = re.search(r"^(.*)! Generating unsolvable task", log, re.M)
+            if unsolvable:
+                _discard(proc)
+                return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
+            return self._finish_search(proc, sas, tmp)
 
     def search_sas(self, sas: str) -> SolveResult:
         """Run the search binary on a SAS task and read its plan file."""
         with tempfile.TemporaryDirectory(prefix="tamp-fd-") as tmp:
-            plan_file = os.path.join(tmp, "sas_plan")
-            try:
-                proc = subprocess.run(
-                    [self._binary, "--search", self.search, "--internal-plan-file", plan_file],
-                    input=sas,
-                    capture_output=True,
-                    text=True,
-                    cwd=tmp,
-                    timeout=self.timeout_s,
-                    check=False,
-                )
-            except subprocess.TimeoutExpired:
-                return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
-            if proc.returncode in SEARCH_UNSOLVABLE_CODES:
-                return SolveResult("infeasible", reason="search exhausted: goal unreachable")
-            if proc.returncode != 0:
-                tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-                raise SolverError(f"search failed with exit code {proc.returncode}: {' | '.join(tail)}")
-            return parse_plan_file(plan_file)
+            return self._finish_search(self._start_search(tmp), sas, tmp)
+
+    def _start_search(self, tmp: str) -> subprocess.Popen:
+        plan_file = os.path.join(tmp, "sas_plan")
+        return subprocess.Popen(
+            [self._binary, "--search", self.search, "--internal-plan-file", plan_file],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
+        )
+
+    def _finish_search(self, proc: subprocess.Popen, sas: str, tmp: str) -> SolveResult:
+        try:
+            out, err = proc.communicate(sas, timeout=self.timeout_s)
+        except subprocess.TimeoutExpired:
+            _discard(proc)
+            return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
+        if proc.returncode in SEARCH_UNSOLVABLE_CODES:
+            return SolveResult("infeasible", reason="search exhausted: goal unreachable")
+        if proc.returncode != 0:
+            tail = (err or out).strip().splitlines()[-3:]
+            raise SolverError(f"search failed with exit code {proc.returncode}: {' | '.join(tail)}")
+        return parse_plan_file(os.path.join(tmp, "sas_plan"))
+
+
+def _discard(proc: subprocess.Popen) -> None:
+    """Stop a search process we no longer need and reap it."""
+    proc.kill()
+    proc.communicate()
 
 
 def parse_plan_file(path: str | Path) -> SolveResult:
