@@ -211,6 +211,6 @@ def plot_plan(scene: Scene, replies: list[MotionReply], out_png: str) -> None:
     for k, (i, reply) in enumerate(arm_steps):
         _side_view(fig.add_subplot(grid[1 + k // cols, k % cols]), reply, i)
     fig.suptitle(f"motion plan: {scene.name}")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
