@@ -9,12 +9,14 @@ cache only saves time: a hit returns what a miss would compute.
 from __future__ import annotations
 
 import hashlib
+import math
 import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 
 import msgspec
 import networkx as nx
+import numpy as np
 from shapely.geometry.base import BaseGeometry
 
 from services.bus.messages import MotionWorld
@@ -65,14 +67,21 @@ def derive_world(world: MotionWorld) -> DerivedWorld:
         scene = msgspec.convert(world.scene, Scene)
     except msgspec.ValidationError as exc:
         raise WorldError(f"world.scene is not a valid scene: {exc}") from exc
+    _check_finite(world)
     poses = {o.name: o.pose for o in world.objects}
     geoms: dict[str, ObjectGeometry] = {}
     for obj in sorted(scene.objects, key=lambda o: o.name):
-        tf = (
-            transform_from_pose(poses[obj.name])
-            if obj.name in poses
-            else transform_from_object_pose(obj.pose)
-        )
+        where = "world.objects" if obj.name in poses else "world.scene.objects"
+        try:
+            tf = (
+                transform_from_pose(poses[obj.name])
+                if obj.name in poses
+                else transform_from_object_pose(obj.pose)
+            )
+            if not np.all(np.isfinite(tf)):
+                raise ValueError("pose is not finite")
+        except ValueError as exc:
+            raise WorldError(f"{where}[{obj.name!r}].pose: {exc}") from exc
         try:
             geoms[obj.name] = build_geometry(obj, tf)
         except (OSError, ValueError) as exc:
@@ -84,6 +93,20 @@ def derive_world(world: MotionWorld) -> DerivedWorld:
         scene.environment, footprints, st.BASE_RADIUS_M, alley.min_clearance_m, alley.max_clearance_m
     )
     return DerivedWorld(scene, geoms, CollisionWorld(list(geoms.values())), free, visibility_roadmap(free))
+
+
+def _check_finite(world: MotionWorld) -> None:
+    """NaN or infinite robot/arm numbers would poison every geometric test: refuse them by name."""
+    for path, value in (
+        ("world.robot.x", world.robot.x),
+        ("world.robot.y", world.robot.y),
+        ("world.robot.theta", world.robot.theta),
+        ("world.arm.lift_m", world.arm.lift_m),
+        ("world.arm.extension_m", world.arm.extension_m),
+        ("world.arm.gripper_m", world.arm.gripper_m),
+    ):
+        if not math.isfinite(value):
+            raise WorldError(f"{path} is {value}, not a finite number")
 
 
 def cached_world(world: MotionWorld) -> DerivedWorld:

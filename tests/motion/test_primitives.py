@@ -209,3 +209,22 @@ def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatc
         assert check_reply(reply) == []
     else:
         assert reply.stage == "arm_collision" and reply.object == "shelf"
+
+
+@pytest.mark.parametrize(
+    ("patch", "where"),
+    [
+        (lambda w: setattr(w.robot, "x", float("nan")), "world.robot.x"),
+        (
+            lambda w: w.objects.append(
+                m.ObjectState(name="ladle", pose=m.Pose((1.0, 1.0, 0.0), (0.0, 0.0, 0.0, 0.0)))
+            ),
+            "world.objects['ladle'].pose",
+        ),
+    ],
+)
+def test_non_finite_or_degenerate_world_numbers_are_named(patch, where):
+    w = world([ladle(1.0, 1.0, 0.0)])
+    patch(w)
+    reply = plan_motion(request("gofromto idle loc1 ladle loc1", w))
+    assert not reply.feasible and reply.stage == "bad_step" and where in reply.reason
