@@ -204,7 +204,11 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         world, steps = worlds["demo1"]
         warm = _median_ms(lambda: _chain(world, steps), max(3, repeats // 5))
         cold = _median_ms(lambda: _chain(world, steps), cold_repeats, before=clear_cache)
-        feasible = all(r.feasible for r in _chain(world, steps))
+        replies = _chain(world, steps)
+        feasible = all(r.feasible for r in replies)
+        per_step = [(_median_ms(lambda r=r: plan_motion(r.request), repeats), r.step) for r in replies]
+        slowest_ms, slowest = max(per_step)
+        rows.append(_row(f"demo1: slowest step '{slowest}'", slowest_ms, None))
         rows.append(
             _row(f"demo1: all {len(steps)} steps ({'feasible' if feasible else 'INFEASIBLE'})", warm, cold)
         )

@@ -62,13 +62,13 @@ def convex_hull(points: np.ndarray) -> Hull | None:
         except QhullError:
             return None
     verts = pts[hull.vertices]
-    index = {int(v): i for i, v in enumerate(hull.vertices)}
-    faces: list[int] = []
-    for simplex, eq in zip(hull.simplices, hull.equations, strict=True):
-        a, b, c = (index[int(v)] for v in simplex)
-        if np.dot(np.cross(verts[b] - verts[a], verts[c] - verts[a]), eq[:3]) < 0:
-            b, c = c, b  # outward winding
-        faces.extend((3, a, b, c))
+    remap = np.full(len(pts), -1, dtype=np.int64)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    tri = remap[hull.simplices]
+    normals = np.cross(verts[tri[:, 1]] - verts[tri[:, 0]], verts[tri[:, 2]] - verts[tri[:, 0]])
+    flip = np.einsum("ij,ij->i", normals, hull.equations[:, :3]) < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]  # outward winding
+    faces = np.column_stack([np.full(len(tri), 3), tri]).ravel().tolist()
     return Hull(fcl.Convex(verts, len(hull.simplices), faces), verts)
 
 
