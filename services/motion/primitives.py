@@ -157,13 +157,16 @@ class _Step:
 
     def container_of_tip(self, carried: Carried | None) -> str | None:
         """The container the end effector is in now (entered by the tip only), if any."""
-        tip = tip_world(self.base, carried, self.arm)
+        return self.container_at(tip_world(self.base, carried, self.arm), self.world.held)
+
+    def container_at(self, point: np.ndarray, ignore: str | None) -> str | None:
+        """The (first by name) container whose outer box holds ``point``, other than ``ignore``."""
         for name, geom in sorted(self.derived.geoms.items()):
             if (
                 geom.is_container
-                and name != self.world.held
-                and geom.bottom_z() <= tip[2] <= geom.top_z()
-                and geom.footprint().covers(shapely.Point(tip[0], tip[1]))
+                and name != ignore
+                and geom.bottom_z() <= point[2] <= geom.top_z()
+                and geom.footprint().covers(shapely.Point(point[0], point[1]))
             ):
                 return name
         return None
@@ -424,6 +427,9 @@ class _Step:
             exclude=frozenset({name}),
             min_rise_m=GRIP_LIFT_M,
             unchecked_rise_m=GRIP_LIFT_M,
+            # an object lifted out of a container (a ladle in the pot) may lean on its walls: it rises
+            # out checked at its tip only, and must clear the rim before the arm retracts
+            rise_tip_only=self.container_at(geom.to_world((0.0, 0.0, geom.obj.properties.height / 2)), name),
         )
         if not res.reachable:
             raise StepFailure(res.stage, f"retract holding {name}: {res.reason}", res.obstacle or name)

@@ -181,6 +181,18 @@ def check_reply(reply: m.MotionReply) -> list[str]:
         tip_b = base_matrix(world.robot).T @ (tip_w - grip0)
 
     start_tip_container = None
+    if kind == "grip":
+        obj = scene.object(args[0])
+        tf = object_frame(scene, world, args[0])
+        centre = tf[:3, :3] @ np.array([0, 0, obj.properties.height / 2]) + tf[:3, 3]
+        for n in names:
+            if (
+                n != args[0]
+                and scene.object(n).shape == "container"
+                and inside_or_above_floor(scene, world, n, centre)
+            ):
+                start_tip_container = n
+                break
     if tip_b is not None:
         tip_w0 = grip0 + base_matrix(world.robot) @ tip_b
         for n in names:
@@ -205,7 +217,8 @@ def check_reply(reply: m.MotionReply) -> list[str]:
                 exempt_robot.add(args[0])
             if kind == "move" and phase == "arm" and seg == last:
                 exempt_tool.add(args[2])
-            if start_tip_container and ((phase == "pre" and seg == 0) or kind.startswith(("do_", "cease_"))):
+            rising_out = (phase == "pre" and seg == 0) or (kind == "grip" and seg == 0)
+            if start_tip_container and (rising_out or kind.startswith(("do_", "cease_"))):
                 exempt_tool.add(start_tip_container)  # rising out of / holding still in the container
             rb = robot_boxes(base, z, d)
             tool = None

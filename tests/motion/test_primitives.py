@@ -228,3 +228,25 @@ def test_non_finite_or_degenerate_world_numbers_are_named(patch, where):
     patch(w)
     reply = plan_motion(request("gofromto idle loc1 ladle loc1", w))
     assert not reply.feasible and reply.stage == "bad_step" and where in reply.reason
+
+
+def test_grip_lifts_a_tool_out_of_a_container_it_leans_on(monkeypatch):
+    # the ladle lies in a 15 cm pot with its bowl end 5 mm into the far wall (as mocap noise leaves it)
+    pot = box("pot", 2.0, 2.0, (0.4, 0.4, 0.15), shape="container", affordances=[{"name": "liquid"}])
+    tool = ladle(2.0, 1.93, 0.01, yaw=np.pi / 2)
+    grasp = np.array([2.0, 1.93, 0.01 + 0.03])  # loc2 (the middle), raised to the fingers' clearance
+    from services.motion.arm import aim
+
+    base = m.BaseState(2.0, 2.58, 0.0)
+    theta, lift, ext = aim(base, np.zeros(3), grasp)
+    w = world([pot, tool], robot=(2.0, 2.58, theta), lift_m=lift, extension_m=ext)
+    reply = plan_motion(request("grip ladle loc2", w))
+    assert reply.feasible, reply.reason
+    assert check_reply(reply) == []
+    z_r = reply.trajectory.arm[-1][0]
+    assert z_r + st.GRIPPER_Z_OFFSET_M - 0.03 >= 0.15  # the ladle's bottom clears the rim before retracting
+    import services.motion.primitives as primitives
+
+    monkeypatch.setattr(primitives._Step, "container_at", lambda self, point, ignore: None)
+    stuck = plan_motion(request("grip ladle loc2", w))
+    assert not stuck.feasible and stuck.object == "pot"  # checked whole, it could never leave the wall
