@@ -509,7 +509,7 @@ def plan_motion(request: MotionRequest) -> MotionReply:
 
     Pure and deterministic (depends only on the request, including its seed).
     """
-    samples: list[tuple[float, float, float]] = []
+    step: _Step | None = None
     try:
         step = _Step(request, cached_world(request.world))
         motion = _run(step, request.step.split())
@@ -523,7 +523,7 @@ def plan_motion(request: MotionRequest) -> MotionReply:
             request=request,
         )
     except StepFailure as exc:
-        samples = step.samples if "step" in locals() else []
+        samples = step.samples if step is not None else []
         return MotionReply(
             request_id=request.request_id,
             step=request.step,
