@@ -11,6 +11,14 @@ snapshot and the seed). Each step form maps to one primitive:
 - ``ungrip OBJ``: open, rise off the object and retract.
 
 Malformed steps and unknown names give an infeasible reply, never an exception.
+
+What a trajectory means (the robot bridge executes it so): ``pre_arm`` [z, d] waypoints
+first (rise/retract before driving); then ``base`` [x, y, theta]: the first is the
+current pose, at each next one the base turns in place to face it and drives straight,
+and at the last it turns to the last theta (the heading the arm needs); then
+``gripper_m`` and ``arm`` [z, d] (gripper first when ``gripper_first``). Consecutive arm
+waypoints differ in one joint only, and every segment was checked as a swept volume,
+so any interpolation between two waypoints is collision-free.
 """
 
 from __future__ import annotations
