@@ -72,10 +72,10 @@ GRASP_ALIGN_TOL_RAD = math.radians(20.0)
 """An object longer than the gripper opens is grasped across its narrow side: its long axis
 must run along the arm (the fingers close along base x) within this angle."""
 REACH_MARGIN_M = 0.02
+"""Slack on the reach annulus when prefiltering samples (the exact test follows)."""
 DRIVE_RAISE_STEP_M = 0.05
 """If the tucked arm would hit something while the base turns or drives, the drive height is
 raised in these steps (up to the lift's top) before the base pose is given up."""
-"""Slack on the reach annulus when prefiltering samples (the exact test follows)."""
 IDLE = "idle"
 """The pseudo-object of the robot's start (FROM of the first gofromto)."""
 
