@@ -13,7 +13,8 @@ import logging
 import sys
 
 COMMAND_MODULES = (
-    "services.planner.command",   # plan, planner
+    "services.planner.command",   # plan
+    "services.planner.service",   # planner
     "services.motion.command",    # motion
     "services.robot_bridge.command",  # bridge
     "services.mocap.command",     # mocap, natnet-emulator

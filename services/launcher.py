@@ -24,7 +24,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from services.bus import messages as m
-from services.bus.config import DEFAULT_ROUTER, BusConfigError, BusOptions, add_bus_arguments, build_config, options_from_args
+from services.bus.config import (
+    DEFAULT_ROUTER,
+    BusConfigError,
+    BusOptions,
+    add_bus_arguments,
+    build_config,
+    options_from_args,
+)
 from services.bus.router import router_config, run_router
 from services.bus.session import Bus
 
@@ -148,7 +155,7 @@ def service_argvs(args: argparse.Namespace, scene_path: str, scene_name: str, lo
         "mocap": _tamp("mocap", "--source", "sim", "--scene", scene_path, *connect),
         "motion": _tamp("motion", *connect),
         "bridge": _tamp("bridge", "--backend", "sim", "--scene", scene_path, *speed, *events, *connect),
-        "planner": _tamp("planner", "--scene", scene_path, "--mode", args.mode, "--seed", str(args.seed),
+        "planner": _tamp("planner", "--scene", scene_path, "--feasibility", args.feasibility, "--seed", str(args.seed),
                          *connect),
     }
 
@@ -270,7 +277,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--event", action="append", default=[], metavar="T:KIND:ARGS",
                     help="inject a world change at sim time T s: move:OBJ:x,y,z, remove:OBJ, spill:OBJ, "
                          "grip_fail:OBJ (repeatable)")
-    up.add_argument("--mode", choices=("paper", "state_aware"), default="paper",
+    up.add_argument("--feasibility", choices=("paper", "state_aware"), default="paper",
                     help="feasibility feedback mode of the planner")
     up.add_argument("--seed", type=int, default=0, help="seed of the motion planner's sampling")
     up.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit of the episode (s)")

@@ -108,6 +108,7 @@ class WorldStateEstimator:
         self._published: m.WorldState | None = None
         self._last_publish_ns: int | None = None
         self._started_ns: int | None = None
+        self._frame_ns: int | None = None
         self._robot_seen = False
         self._found_again: set[str] = set()
         self._moved_at_ns: dict[str, int] = {}
@@ -120,6 +121,7 @@ class WorldStateEstimator:
         """A filtered mocap frame: poses of tracked bodies, tracking of the rest."""
         if self._started_ns is None:
             self._started_ns = frame.stamp_ns
+        self._frame_ns = frame.stamp_ns
         for body in frame.bodies:
             if not body.tracked:
                 continue
@@ -152,7 +154,10 @@ class WorldStateEstimator:
         self.robot.held_loc = state.held_loc
         if not self._robot_seen:
             self.robot.base = state.base
-        return self._evaluate(state.header.stamp_ns)
+        # Tracking timeouts run on the frames' time base: the bridge's state can arrive ahead of
+        # the frames made from the same instant (at --speed 0 the truth stream queues up), and
+        # judging frames by it would call every object lost.
+        return self._evaluate(self._frame_ns if self._frame_ns is not None else state.header.stamp_ns)
 
     def tick(self, now_ns: int) -> Update:
         """Time passed with no input (a source went silent): timeouts and the steady rate."""

@@ -1,0 +1,76 @@
+"""`tamp planner`: the planner service, a thin shell around the executive.
+
+Subscribes to world state and events (mocap), robot feedback (bridge) and
+motion replies (motion); runs one episode of the scene's task in a thread once
+the services it needs are up; publishes plans, motion requests, commands and
+the episode status. It stays up after the episode (so a viewer or replay can
+keep talking to it) until SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from typing import Any
+
+from services.bus import messages as m
+from services.bus.config import add_bus_arguments
+from services.bus.service import run_service
+from services.planner.executive import REQUIRED_SERVICES, Executive, Timeouts
+from services.planner.feasibility import MODES
+from services.planner.planner import Planner
+from services.scene.load import SceneError, load_scene
+
+
+def run_planner(args: argparse.Namespace) -> int:
+    """The `tamp planner` command; returns the exit code."""
+    try:
+        scene = load_scene(args.scene)
+    except SceneError as exc:
+        print(f"tamp planner: {exc}", file=sys.stderr)
+        return 2
+    planner = Planner()  # warm: translator imported, search binary located, before any request
+    outcome: dict[str, Any] = {}
+
+    def setup(bus: Any, stop: threading.Event) -> None:
+        executive = Executive(bus, scene, mode=args.feasibility, seed=args.seed, planner=planner,
+                              timeouts=Timeouts(services_s=args.wait), stop=stop)
+        bus.subscribe(m.WORLD_STATE, executive.inputs.on_world_state)
+        bus.subscribe(m.WORLD_EVENT, executive.inputs.on_world_event)
+        bus.subscribe(m.ROBOT_FEEDBACK, executive.inputs.on_feedback)
+        bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
+
+        def episode() -> None:
+            executive.status("waiting", reason="waiting for " + ", ".join(sorted(REQUIRED_SERVICES)))
+            missing = bus.wait_for_services(set(REQUIRED_SERVICES), args.wait)
+            if missing:
+                executive.status("failed", reason=f"services not up: {', '.join(sorted(missing))}")
+                outcome["state"] = "failed"
+                return
+            end = executive.run()
+            outcome["state"] = end.state
+            bus.log("info", f"episode {end.state}: {end.reason}")
+            if args.exit_when_done:
+                stop.set()
+
+        threading.Thread(target=episode, name="executive", daemon=True).start()
+
+    code = run_service("planner", args, setup)
+    if code == 0 and args.exit_when_done:
+        return 0 if outcome.get("state") == "succeeded" else 1
+    return code
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add `tamp planner`."""
+    parser = sub.add_parser("planner", help="run the planner service (plans, checks, executes the task)")
+    parser.add_argument("--scene", required=True, help="scene file whose task to run")
+    parser.add_argument("--feasibility", choices=MODES, default="paper",
+                        help="feasibility feedback mode (--mode is the zenoh session mode)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the motion sampling")
+    parser.add_argument("--wait", type=float, default=60.0, help="seconds to wait for motion, bridge, mocap")
+    parser.add_argument("--exit-when-done", action="store_true",
+                        help="exit when the episode ends (0 if the goal holds, else 1)")
+    add_bus_arguments(parser)
+    parser.set_defaults(func=run_planner)
