@@ -148,16 +148,21 @@ def gripper_point(d: StretchDims, base: m.BaseState, lift_m: float, extension_m:
 
 def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDims
                ) -> list[tuple[str, list[Vec3], list[Vec3]]]:
-    """(step, base path points, gripper path points) of each step, the base carried from step to step."""
+    """(step, base path points, gripper path points) of each step, the base carried from step to step.
+
+    The gripper path runs through the pre-drive arm moves (at the base before it drives),
+    then the arm moves at the end of the base path, in the order the bridge executes them.
+    """
     out: list[tuple[str, list[Vec3], list[Vec3]]] = []
     base = start
     for motion in motions:
         traj = motion.trajectory
         base_pts = [(float(x), float(y), 0.01) for x, y, _ in traj.base]
+        arm_pts = [gripper_point(d, base, z, ext) for z, ext in getattr(traj, "pre_arm", [])]
         if traj.base:
             x, y, theta = traj.base[-1]
             base = m.BaseState(x, y, theta)
-        arm_pts = [gripper_point(d, base, z, ext) for z, ext in traj.arm]
+        arm_pts += [gripper_point(d, base, z, ext) for z, ext in traj.arm]
         out.append((motion.step, base_pts, arm_pts))
     return out
 

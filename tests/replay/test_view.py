@@ -194,3 +194,16 @@ def test_scene_file_for_a_log_without_scene_message(tmp_path, capsys):
     assert main(["view", str(log), "--save", str(out), "--scene", str(scene_file)]) == 0
     assert "/world/objects/ladle/shape" in _columns(out)
     assert main(["view", str(log), "--save", str(out), "--scene", str(tmp_path / "nope.json")]) == 2
+
+
+def test_step_paths_carry_the_base_and_put_pre_arm_moves_before_driving():
+    d = g.StretchDims()
+    start = m.BaseState(0.0, 0.0, 0.0)
+    drive = m.StepMotion(step="go", trajectory=m.Trajectory(base=[(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)],
+                                                            pre_arm=[(0.5, 0.0)], arm=[(0.5, 0.2)]))
+    reach = m.StepMotion(step="reach", trajectory=m.Trajectory(arm=[(0.6, 0.1)]))
+    (_, base1, arm1), (_, base2, arm2) = g.step_paths([drive, reach], start, d)
+    assert [p[:2] for p in base1] == [(0.0, 0.0), (1.0, 0.0)] and base2 == []
+    assert arm1[0] == g.gripper_point(d, start, 0.5, 0.0)
+    assert arm1[1] == g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.5, 0.2)
+    assert arm2 == [g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.6, 0.1)]
