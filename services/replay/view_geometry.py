@@ -158,7 +158,7 @@ def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDi
     for motion in motions:
         traj = motion.trajectory
         base_pts = [(float(x), float(y), 0.01) for x, y, _ in traj.base]
-        arm_pts = [gripper_point(d, base, z, ext) for z, ext in getattr(traj, "pre_arm", [])]
+        arm_pts = [gripper_point(d, base, z, ext) for z, ext in traj.pre_arm]
         if traj.base:
             x, y, theta = traj.base[-1]
             base = m.BaseState(x, y, theta)
