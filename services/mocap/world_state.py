@@ -109,6 +109,8 @@ class WorldStateEstimator:
         self._last_publish_ns: int | None = None
         self._started_ns: int | None = None
         self._frame_ns: int | None = None
+        self._moving: bool | None = None
+        self._settle_at_ns: int | None = None
         self._robot_seen = False
         self._found_again: set[str] = set()
         self._moved_at_ns: dict[str, int] = {}
@@ -152,6 +154,11 @@ class WorldStateEstimator:
         self.robot.arm = state.arm
         self.robot.held = state.held
         self.robot.held_loc = state.held_loc
+        if self._moving is not None and state.moving != self._moving:
+            # The robot started or finished a command: publish the first state whose frames
+            # are as late as this, so the planner sees where the step left the robot at once.
+            self._settle_at_ns = state.header.stamp_ns
+        self._moving = state.moving
         if not self._robot_seen:
             self.robot.base = state.base
         # Tracking timeouts run on the frames' time base: the bridge's state can arrive ahead of
@@ -265,7 +272,11 @@ class WorldStateEstimator:
 
         candidate = self._snapshot()
         prev = self._published
-        structural = (prev is None or bool(events) or prev.held != candidate.held
+        settled = self._settle_at_ns is not None and self._frame_ns is not None \
+            and self._frame_ns >= self._settle_at_ns
+        if settled:
+            self._settle_at_ns = None
+        structural = (prev is None or bool(events) or settled or prev.held != candidate.held
                       or prev.held_loc != candidate.held_loc
                       or [(o.name, o.tracked) for o in prev.objects]
                       != [(o.name, o.tracked) for o in candidate.objects])

@@ -235,17 +235,19 @@ class Executive:
             raise Replan(f"motion infeasible for {step!r} from the current state: {reply.stage} {reply.reason}")
         command_id = f"{self.episode_id}/p{self.plan_id}/s{index}"
         self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
-        self._await_feedback(command_id, index, step)
-        revision = world.revision
-        observed = self.inputs.wait_world(
-            self.t.effect_s, lambda w: w.revision > revision and not expected_after(step, w))
+        done_ns = self._await_feedback(command_id, index, step)
+        # The world as mocap saw it once the step had ended; the effect must show in it.
+        observed = self.inputs.wait_world(self.t.effect_s, lambda w: w.header.stamp_ns >= done_ns)
         if observed is None:
-            latest = self.inputs.world
-            why = expected_after(step, latest) if latest is not None else "no world state"
-            if why:
+            raise EpisodeEnd("failed", f"mocap showed no world state after {step!r} within {self.t.effect_s:.0f} s")
+        why = expected_after(step, observed)
+        if why:
+            observed = self.inputs.wait_world(self.t.effect_s, lambda w: not expected_after(step, w))
+            if observed is None:
                 raise Replan(f"effect of {step!r} not observed: {why}")
 
-    def _await_feedback(self, command_id: str, index: int, step: str) -> None:
+    def _await_feedback(self, command_id: str, index: int, step: str) -> int:
+        """Wait for the command's outcome; returns the time base stamp of its success."""
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():
@@ -262,7 +264,7 @@ class Executive:
             if fb.command_id != command_id:
                 continue
             if fb.status == "succeeded":
-                return
+                return fb.header.stamp_ns
             if fb.status in ("refused", "failed", "stopped"):
                 raise Replan(f"step {step!r} {fb.status}: {fb.reason}")
         raise EpisodeEnd("failed", f"no result for {step!r} within {self.t.step_s:.0f} s")
