@@ -33,6 +33,7 @@ from services.bus.config import (
     options_from_args,
 )
 from services.bus.router import router_config, run_router
+from services.bus.secure import SecureProfile, run_with_profile
 from services.bus.session import Bus
 
 TERMINAL_STATES = ("succeeded", "failed", "infeasible")
@@ -171,8 +172,11 @@ def _progress(watch: EpisodeWatch, msg: m.EpisodeStatus) -> None:
         print(f"tamp up: {line}", flush=True)
 
 
-def run_episode(args: argparse.Namespace) -> int:
+def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) -> int:
     """Start everything, follow the episode, stop everything; the exit code of `tamp up`."""
+    if profile is None and (getattr(args, "secure", False) or getattr(args, "secure_dir", None)):
+        # --secure: TLS, a user per service and deny-by-default ACL (services/bus/secure.py).
+        return run_with_profile(args.secure_dir, args.listen, lambda prof: run_episode(args, prof))
     from services.scene.load import SceneError, load_scene
 
     try:
@@ -180,7 +184,7 @@ def run_episode(args: argparse.Namespace) -> int:
     except SceneError as exc:
         print(f"tamp up: {exc}", file=sys.stderr)
         return 2
-    endpoint = args.listen or DEFAULT_ROUTER
+    endpoint = profile.endpoint if profile else (args.listen or DEFAULT_ROUTER)
     if not _port_free(endpoint):
         print(f"tamp up: --listen {endpoint}: the address is in use (another router running?)", file=sys.stderr)
         return 2
@@ -189,8 +193,11 @@ def run_episode(args: argparse.Namespace) -> int:
     proc_log_dir = log_path.parent / f"{log_path.stem}.services"
     proc_log_dir.mkdir(parents=True, exist_ok=True)
 
-    router = Child("router", _tamp("router", "--listen", endpoint))
+    router = Child("router", _tamp("router", "--listen", endpoint,
+                                   *(["--config", str(profile.router_config)] if profile else [])))
     argvs = service_argvs(args, str(Path(args.scene).resolve()), scene.name, log_path, endpoint)
+    if profile:
+        argvs = {name: [*argv, "--config", str(profile.client_config(name))] for name, argv in argvs.items()}
     children = [Child(name, argvs[name]) for name in SERVICE_ORDER]
     watch = EpisodeWatch()
     bus: Bus | None = None
@@ -198,7 +205,8 @@ def run_episode(args: argparse.Namespace) -> int:
     try:
         router.start(proc_log_dir)
         _wait_port(endpoint, START_TIMEOUT_S, router)
-        bus = Bus("launcher", build_config(BusOptions(connect=[endpoint])))
+        launcher_conf = str(profile.client_config("launcher")) if profile else None
+        bus = Bus("launcher", build_config(BusOptions(connect=[endpoint], config_file=launcher_conf)))
 
         def on_status(msg: m.EpisodeStatus) -> None:
             _progress(watch, msg)
@@ -281,6 +289,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="feasibility feedback mode of the planner")
     up.add_argument("--seed", type=int, default=0, help="seed of the motion planner's sampling")
     up.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit of the episode (s)")
+    up.add_argument("--secure", action="store_true",
+                    help="TLS, a user/password per service and deny-by-default access control "
+                         "(throw-away credentials unless --secure-dir holds a profile)")
+    up.add_argument("--secure-dir", metavar="DIR",
+                    help="secure profile folder: reused if it holds one, else made there and kept "
+                         "(implies --secure)")
     up.set_defaults(func=run_episode)
 
     router = sub.add_parser("router", help="run a Zenoh router (zenoh-python, router mode)")
