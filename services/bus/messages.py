@@ -203,6 +203,8 @@ class PlanMsg(Message):
     world_revision: int = 0
     domain_pddl: str = ""
     problem_pddl: str = ""
+    mode: str = "paper"
+    seed: int = 0
 
 
 class MotionWorld(msgspec.Struct):
@@ -467,7 +469,11 @@ def decode(payload: bytes, msg_type: type) -> Any:
     decoder = _DECODERS.get(msg_type)
     if decoder is None:
         decoder = _DECODERS[msg_type] = msgspec.json.Decoder(msg_type)
-    msg = decoder.decode(payload)
+    try:
+        msg = decoder.decode(payload)
+    except ZeroDivisionError:
+        # msgspec skips unknown values recursively: deep nesting there overflows the stack
+        raise msgspec.DecodeError("JSON is nested too deeply") from None
     if msg.header.version != SCHEMA_VERSION:
         raise msgspec.ValidationError(
             f"schema version {msg.header.version} is not {SCHEMA_VERSION} - at `$.header.version`"

@@ -121,6 +121,12 @@ def motion_world(scene_dict: dict, world: m.WorldState) -> m.MotionWorld:
                          held=world.held, held_loc=world.held_loc)
 
 
+def _handles(step: str, obj: str) -> bool:
+    """Whether ``step`` picks up or releases ``obj`` (which then moves, as it should)."""
+    name, *args = step.split()
+    return name in ("grip", "ungrip") and bool(args) and args[0] == obj
+
+
 class Executive:
     """Runs one episode of a scene's task to its end."""
 
@@ -209,11 +215,13 @@ class Executive:
         self.plan = []
         self.status("planning", reason=cause)
         scene_dict = scene_to_dict(scene)
-        result = plan_feasible(scene, self.check_step, mode=self.mode, state=state,
-                               seed=self.seed + 1000 * self.plan_id, planner=self.planner,
-                               start=motion_world(scene_dict, world))
-        self.port.publish(m.PLAN, plan_message(result, episode_id=self.episode_id, plan_id=self.plan_id,
-                                               state=state, cause=cause, world_revision=world.revision))
+        seed = self.seed + 1000 * self.plan_id
+        result = plan_feasible(scene, self.check_step, mode=self.mode, state=state, seed=seed,
+                               planner=self.planner, start=motion_world(scene_dict, world))
+        plan = plan_message(result, episode_id=self.episode_id, plan_id=self.plan_id, state=state,
+                            cause=cause, world_revision=world.revision)
+        plan.mode, plan.seed = self.mode, seed
+        self.port.publish(m.PLAN, plan)
         if result.status != "solved":
             raise EpisodeEnd("infeasible", result.reason or "no plan")
         self.plan = list(result.plan)
@@ -288,6 +296,8 @@ class Executive:
                 return None
             if event.kind not in RELEVANT_EVENTS or event.object == held:
                 continue
+            if event.kind == "moved" and index < len(self.plan) and _handles(self.plan[index], event.object):
+                continue  # the object this grip/ungrip is handling moves because of it
             if event.object in touched:
                 return event
 

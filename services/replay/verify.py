@@ -40,9 +40,23 @@ class VerifierUnavailable(RuntimeError):
 
 @dataclass
 class VerifyContext:
-    """What a verifier may know besides the message: the latest message of every key seen so far."""
+    """What a verifier may know besides the message.
+
+    latest: the latest message of every key seen so far; worlds: every world state by
+    revision (a plan names the revision it was planned from); replies: every motion
+    reply by request id (a command carries the trajectory of one).
+    """
 
     latest: dict[str, Any] = field(default_factory=dict)
+    worlds: dict[int, m.WorldState] = field(default_factory=dict)
+    replies: dict[str, m.MotionReply] = field(default_factory=dict)
+
+    def remember(self, key: str, msg: Any) -> None:
+        self.latest[key] = msg
+        if isinstance(msg, m.WorldState):
+            self.worlds.setdefault(msg.revision, msg)
+        elif isinstance(msg, m.MotionReply):
+            self.replies[msg.request_id] = msg
 
 
 Recompute = Callable[[Any, VerifyContext], Any]
@@ -64,8 +78,53 @@ def _recompute_motion_reply(logged: m.MotionReply, context: VerifyContext) -> m.
     return expected
 
 
+def _recompute_plan(logged: m.PlanMsg, context: VerifyContext) -> m.PlanMsg | None:
+    """Plan again from the logged scene and the world state the plan names, with its mode and seed.
+
+    The motion checks are recomputed with the pure motion planner (not read from the log),
+    so the plan is derived from the inputs alone.
+    """
+    scene_msg = context.latest.get(m.SCENE.key)
+    world = context.worlds.get(logged.world_revision)
+    if scene_msg is None or world is None:
+        return None
+    try:
+        from services.motion.primitives import plan_motion
+        from services.planner.executive import live_scene, motion_world
+        from services.planner.feasibility import motion_check, plan_feasible
+        from services.planner.plan_message import plan_message
+        from services.planner.symbolic_state import state_from_world
+        from services.scene.load import scene_from_dict, scene_to_dict
+    except ImportError as exc:
+        raise VerifierUnavailable(f"the planner or motion core is not importable ({exc})") from None
+    scene = scene_from_dict(scene_msg.scene, source="tamp/scene")
+    state = state_from_world(scene, world.facts, world.held, world.held_loc)
+    live = live_scene(scene, world)
+    result = plan_feasible(live, motion_check(plan_motion), mode=logged.mode, state=state, seed=logged.seed,
+                           start=motion_world(scene_to_dict(live), world))
+    expected = plan_message(result, episode_id=logged.episode_id, plan_id=logged.plan_id, state=state,
+                            cause=logged.cause, world_revision=logged.world_revision)
+    expected.mode, expected.seed = logged.mode, logged.seed
+    return expected
+
+
+def _recompute_command(logged: m.RobotCommand, context: VerifyContext) -> m.RobotCommand | None:
+    """A step's command is the executed motion reply's trajectory, turned into a command for the step."""
+    if logged.kind == "stop":
+        return None
+    plan_part, _, step_part = logged.command_id.rpartition("/s")
+    reply = context.replies.get(f"{plan_part}/exec{step_part}")
+    if reply is None:
+        return None
+    from services.planner.steps import command_for
+
+    return command_for(reply.step, reply.trajectory, logged.command_id)
+
+
 VERIFIERS: dict[str, Recompute] = {
     m.MOTION_REPLY.key: _recompute_motion_reply,
+    m.PLAN.key: _recompute_plan,
+    m.ROBOT_COMMAND.key: _recompute_command,
 }
 
 
@@ -168,7 +227,7 @@ def verify_messages(messages: Iterable[LoggedMessage], verifiers: dict[str, Reco
         recompute = verifiers.get(logged.topic) or verifiers.get(topic.key)
         if recompute is not None and logged.topic not in report.unavailable:
             _verify_one(logged, msg, recompute, context, report)
-        context.latest[logged.topic] = msg
+        context.remember(logged.topic, msg)
     return report
 
 

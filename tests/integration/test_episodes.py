@@ -1,0 +1,208 @@
+"""The whole system as separate processes over Zenoh: `tamp up` on the paper's three demonstrations.
+
+These tests run the real router, recorder, mocap, motion, bridge and planner processes, then check
+what the MCAP log shows (issues: foundation, TAMP loop, mocap, bridge).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import rerun as rr
+import zenoh
+
+from services.bus import messages as m
+from services.bus.config import BusOptions, build_config
+from services.bus.session import parse_attachment
+from tests.integration.episode import REPO, EPISODE_TIMEOUT_S, Episode, free_port, rate_hz, run_up
+
+DEMO1_PLAN = [
+    "gofromto idle loc1 ladle loc1",
+    "grip ladle loc1",
+    "move ladle loc1 pot loc1",
+    "do_liquid ladle loc1 pot loc1",
+    "move ladle loc1 bowl loc1",
+    "cease_liquid ladle loc1 bowl loc1",
+    "ungrip ladle",
+]
+
+
+class Probe:
+    """An independent Zenoh subscriber on tamp/** connected to the episode's router."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.seen: set[tuple[str, str, int]] = set()
+        self.unlabelled = 0
+        self._lock = threading.Lock()
+        self.session = zenoh.open(build_config(BusOptions(connect=[endpoint])))
+        self.sub = self.session.declare_subscriber("tamp/**", self._on)
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        label = parse_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
+        with self._lock:
+            if label is None:
+                self.unlabelled += 1
+            else:
+                self.seen.add((str(sample.key_expr), label[0], label[1]))
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        self.session.close()
+
+
+@pytest.fixture(scope="module")
+def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
+    """Demo 1 run once with an independent subscriber watching the bus; shared by the tests below."""
+    log = tmp_path_factory.mktemp("demo1") / "L.mcap"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    argv = [sys.executable, "-m", "services.cli", "up", str(REPO / "scenes/soup_demo1.json"), "--speed", "0",
+            "--log", str(log), "--listen", endpoint]
+    proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = None
+    deadline = time.monotonic() + 60
+    while probe is None and time.monotonic() < deadline and proc.poll() is None:
+        try:
+            probe = Probe(endpoint)
+        except zenoh.ZError:
+            time.sleep(0.05)  # the router is not listening yet
+    out, _ = proc.communicate(timeout=EPISODE_TIMEOUT_S)
+    assert probe is not None, out
+    probe.close()
+    pids = [int(line.rsplit("pid ", 1)[1].rstrip(")")) for line in out.splitlines() if "(pid " in line]
+    from tests.integration.episode import run_up as _  # noqa: F401  (same decoding as run_up)
+    episode = Episode(proc.returncode, out, log)
+    from services.recorder.logfile import read_messages
+
+    for msg in read_messages(log):
+        episode.keys.add((msg.topic, msg.sender, msg.seq))
+        topic = m.topic_for_key(msg.topic)
+        episode.stamps[msg.topic].append(msg.publish_time_ns)
+        episode.by_topic[msg.topic].append(
+            m.decode(msg.data, topic.type) if topic is not None and msg.message_encoding == "json" else msg.data)
+    return episode, probe, pids
+
+
+def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
+    episode, _, pids = demo1
+    assert episode.code == 0, episode.out
+    assert len(set(pids)) == 5, f"recorder, mocap, motion, bridge, planner as separate processes: {pids}"
+    plans = episode.of(m.PLAN)
+    assert [p.steps for p in plans] == [DEMO1_PLAN]
+    final = episode.of(m.EPISODE_STATUS)[-1]
+    assert final.state == "succeeded" and final.goal_holds
+
+
+def test_independent_subscriber_sees_nothing_the_log_lacks(demo1) -> None:
+    episode, probe, _ = demo1
+    assert probe.unlabelled == 0, "every message carries its sender/seq attachment"
+    assert len(probe.seen) > 10_000
+    missing = probe.seen - episode.keys
+    assert not missing, sorted(missing)[:10]
+
+
+def test_every_channel_has_a_schema_and_no_sequence_gaps(demo1) -> None:
+    episode, _, _ = demo1
+    channels = episode.channels()
+    assert channels
+    for topic, name, data in channels:
+        assert name and data, f"channel {topic} has an empty schema"
+    meta = episode.metadata()["tamp.recorder"]
+    assert int(meta["gaps"]) == 0
+    assert int(meta["messages"]) == len(episode.keys)
+
+
+def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
+    episode, _, _ = demo1
+    requests = {r.request_id for r in episode.of(m.MOTION_REQUEST)}
+    replies = {r.request_id for r in episode.of(m.MOTION_REPLY)}
+    assert requests and requests == replies
+    modes = {r.mode for r in episode.of(m.MOTION_REQUEST)}
+    assert modes == {"simulate", "execute"}
+    commands = [c for c in episode.of(m.ROBOT_COMMAND) if c.kind != "stop"]
+    assert [c.step for c in commands] == DEMO1_PLAN
+    outcome = {f.command_id: f.status for f in episode.of(m.ROBOT_FEEDBACK) if f.status != "accepted"}
+    assert all(outcome[c.command_id] == "succeeded" for c in commands)
+    assert episode.of(m.SCENE) and episode.of(m.TASK)
+
+
+def test_rates_of_the_time_base(demo1) -> None:
+    """Mocap frames at 240 Hz of sim time, robot state at the bridge's 50 Hz, world state only on change."""
+    episode, _, _ = demo1
+    frames = episode.of(m.MOCAP_FRAME)
+    assert rate_hz(episode.stamps[m.MOCAP_FRAME.key]) == pytest.approx(240, rel=0.02)
+    bodies = {b.name for b in frames[len(frames) // 2].bodies}
+    assert {"stretch", "ladle", "pot", "bowl"} <= bodies
+    assert rate_hz(episode.stamps[m.ROBOT_STATE.key]) == pytest.approx(50, rel=0.02)
+    gaps = [b - a for a, b in zip(episode.stamps[m.ROBOT_STATE.key], episode.stamps[m.ROBOT_STATE.key][1:],
+                                  strict=False)]
+    assert max(gaps) <= 25_000_000, "robot state throughout the episode, no holes"
+    worlds = episode.of(m.WORLD_STATE)
+    assert 0 < len(worlds) < len(frames) / 10
+    revisions = [w.revision for w in worlds]
+    assert revisions == sorted(revisions)
+
+
+def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_path) -> None:
+    episode, _, _ = demo1
+    rrd = tmp_path / "x.rrd"
+    subprocess.run([str(Path(sys.executable).parent / "rerun"), "mcap", "convert", str(episode.log), "-o", str(rrd)],
+                   check=True, capture_output=True, timeout=120)
+    children: set[str] = set()
+    translations = 0
+    for chunk in rr.chunk.RrdReader(str(rrd)).stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.endswith("Transform3D:child_frame"):
+                for row in batch.column(name).to_pylist():
+                    children.update(row or [])
+            if name.endswith("Transform3D:translation"):
+                translations += sum(len(r or []) for r in batch.column(name).to_pylist())
+    objects = {o["name"] for o in episode.of(m.SCENE)[0].scene["objects"]}
+    assert {"stretch"} | objects <= children
+    assert translations > 1000
+
+
+def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
+    episode, _, _ = demo1
+    proc = subprocess.run([sys.executable, "-m", "services.cli", "replay", str(episode.log), "--verify"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "different 0" in proc.stdout + proc.stderr
+
+
+def test_two_runs_of_a_scene_give_identical_outputs(demo1, tmp_path) -> None:
+    """Planner and motion outputs depend only on inputs and seeds (what --verify relies on)."""
+    first, _, _ = demo1
+    second = run_up("soup_demo1", tmp_path / "again.mcap")
+    assert second.code == 0, second.out
+    for topic in (m.PLAN, m.MOTION_REPLY, m.ROBOT_COMMAND):
+        a = [m.encode(_without_header(x)) for x in first.of(topic)]
+        b = [m.encode(_without_header(x)) for x in second.of(topic)]
+        assert a == b, f"{topic.key} differs between two runs"
+
+
+def _without_header(msg):
+    """The output without transport stamps (its own header and that of an echoed request)."""
+    msg.header = m.Header(sender="", seq=0, stamp_ns=0)
+    if getattr(msg, "request", None) is not None:
+        msg.request.header = m.Header(sender="", seq=0, stamp_ns=0)
+    return msg
+
+
+@pytest.mark.parametrize(("scene", "tool", "steps"), [("soup_demo2", "ladle", 5), ("soup_demo3", "cup", 7)])
+def test_demos_2_and_3_reach_the_goal(tmp_path, scene: str, tool: str, steps: int) -> None:
+    episode = run_up(scene, tmp_path / "L.mcap")
+    assert episode.code == 0, episode.out
+    plan = episode.of(m.PLAN)[-1]
+    assert len(plan.steps) == steps and all(tool in s for s in plan.steps if s.split()[0] != "ungrip" or tool in s)
+    if scene == "soup_demo3":
+        # nothing in the scene says the ladle is out of reach: the feasibility loop finds it
+        first = plan.iterations[0]
+        assert not first.feasible and "ladle" in " ".join(first.plan)
+        assert first.constraint == ["man_disable", "idle", "ladle"]
