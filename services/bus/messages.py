@@ -471,7 +471,7 @@ def decode(payload: bytes, msg_type: type) -> Any:
         decoder = _DECODERS[msg_type] = msgspec.json.Decoder(msg_type)
     try:
         msg = decoder.decode(payload)
-    except ZeroDivisionError:
+    except RecursionError:
         # msgspec skips unknown values recursively: deep nesting there overflows the stack
         raise msgspec.DecodeError("JSON is nested too deeply") from None
     if msg.header.version != SCHEMA_VERSION:
