@@ -109,6 +109,8 @@ class _Step:
         self.base = self.world.robot
         self.arm = (self.world.arm.lift_m, self.world.arm.extension_m)
         self.gripper_m = self.world.arm.gripper_m
+        if request.seed < 0:  # numpy refuses negative seeds with a bare ValueError
+            raise WorldError(f"seed {request.seed} must be >= 0")
         self.rng = np.random.default_rng(request.seed)
         self.samples: list[tuple[float, float, float]] = []
 

@@ -156,7 +156,8 @@ class EpisodeWriter:
         if enc is None:
             return self._drop("unknown_key", key)
         parsed = parse_attachment(attachment)
-        if parsed is None:
+        if parsed is None or not (0 <= parsed[1] < 2**32 and 0 <= parsed[2] < 2**64):
+            # MCAP stores seq as uint32 and the stamp as uint64: out of range is as unusable as absent
             return self._drop("no_attachment", key)
         sender, seq, stamp_ns = parsed
         try:
