@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "services.recorder.command",  # record
     "services.replay.command",    # replay, view
     "services.launcher",          # up, router
+    "services.bench",             # bench
 )
 
 
