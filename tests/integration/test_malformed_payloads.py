@@ -67,6 +67,14 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
 def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -155,6 +163,8 @@ def system(tmp_path: Path) -> Iterator[System]:
     stop = threading.Event()
     router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
     router.start()
+    port = int(endpoint.rsplit(":", 1)[1])
+    assert wait_for(lambda: _listening(port), 10.0), f"router not listening on {endpoint}"
     scene = str(_goal_holds_scene(tmp_path))
     log_path = tmp_path / "episode.mcap"
     argvs = {
