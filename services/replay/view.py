@@ -30,20 +30,55 @@ APP_ID = "tamp_view"
 SIM_TIMELINE = "sim_time"
 LOG_TIMELINE = "log_time"
 PATH_COLOR = (60, 200, 90, 255)
-ARM_COLOR = (230, 90, 200, 255)
+ARM_COLOR = g.ROBOT_COLORS["gripper"]
+ACTIVE_COLOR = (250, 250, 250, 255)
 INFEASIBLE_COLOR = (230, 60, 60, 255)
+BOUNDARY_COLOR = (170, 170, 170, 255)
+ALLEY_COLOR = (90, 200, 250, 255)
 
 _LEVELS = {"debug": rr.TextLogLevel.DEBUG, "info": rr.TextLogLevel.INFO, "warning": rr.TextLogLevel.WARN,
            "error": rr.TextLogLevel.ERROR}
 
 
-def blueprint() -> rrb.Blueprint:
-    """3-D world on the left; the plan and the logs on the right."""
-    return rrb.Blueprint(rrb.Horizontal(
-        rrb.Spatial3DView(origin="world", name="world"),
-        rrb.Vertical(rrb.TextDocumentView(origin="plan", name="plan"),
-                     rrb.TextLogView(origin="logs", name="logs")),
-        column_shares=[3, 2]))
+def blueprint(scene: Scene | None = None) -> rrb.Blueprint:
+    """3-D world on the left; the plan and the logs on the right; the sim-time timeline below.
+
+    The side panels start collapsed so the episode gets the window, and with a scene the
+    camera starts above the room's front-left corner looking at its centre (the viewer's own
+    guess sits too close to whichever object is nearest the origin).
+    """
+    eye = _eye(scene) if scene is not None else None
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="world", name="world", eye_controls=eye),
+            rrb.Vertical(rrb.TextDocumentView(origin="plan", name="plan"),
+                         rrb.TextLogView(origin="logs", name="logs"), row_shares=[2, 3]),
+            column_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=SIM_TIMELINE))
+
+
+def _eye(scene: Scene) -> rrb.EyeControls3D | None:
+    """An orbit camera framing the scene's boundary from the front (-y side), above it."""
+    corners = np.array([*scene.environment.boundary] if scene.environment.boundary else
+                       [o.pose.position[:2] for o in scene.objects], dtype=float).reshape(-1, 2)
+    if len(corners) == 0:
+        return None
+    (x0, y0), (x1, y1) = corners.min(axis=0), corners.max(axis=0)
+    cx, cy, span = (x0 + x1) / 2, (y0 + y1) / 2, max(x1 - x0, y1 - y0, 1.0)
+    return rrb.EyeControls3D(kind="orbital", position=(cx - 0.1 * span, y0 - 0.45 * span, 0.8 * span),
+                             look_target=(cx, cy - 0.05 * span, 0.2), eye_up=(0.0, 0.0, 1.0))
+
+
+def first_scene(messages: list[LoggedMessage]) -> Scene | None:
+    """The scene of the first valid tamp/scene message (None if there is none)."""
+    for logged in messages:
+        if logged.topic == m.SCENE.key:
+            try:
+                return msgspec.convert(m.decode(logged.data, m.SceneMsg).scene, Scene)
+            except (msgspec.ValidationError, msgspec.DecodeError):
+                continue
+    return None
 
 
 def _boxes(boxes: list[g.Box], color: g.Rgba, label: str | None = None) -> rr.Boxes3D:
@@ -68,6 +103,8 @@ class EpisodeView:
     skipped: int = 0
     _last_pose_ns: dict[str, int] = field(default_factory=dict)
     _meshes: dict[str, Any] = field(default_factory=dict)
+    _strips: list[g.StepStrips] = field(default_factory=list)
+    _active: tuple[int, int] | None = None
 
     # -- dispatch -----------------------------------------------------------------------
 
@@ -106,24 +143,34 @@ class EpisodeView:
                                                  level=rr.TextLogLevel.ERROR))
             return
         self.scene = scene
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         boundary = [(x, y, 0.0) for x, y in scene.environment.boundary]
         self.rec.log("world/environment/boundary",
-                     rr.LineStrips3D([[*boundary, boundary[0]]], colors=[(90, 90, 90, 255)], radii=0.01),
+                     rr.LineStrips3D([[*boundary, boundary[0]]], colors=[BOUNDARY_COLOR], radii=0.015),
                      static=True)
         alley = _alley_strips(scene)
         if alley:
-            self.rec.log("world/environment/alley", rr.LineStrips3D(alley, colors=[(90, 200, 250, 255)],
+            self.rec.log("world/environment/alley", rr.LineStrips3D(alley, colors=[ALLEY_COLOR],
                                                                     radii=0.006), static=True)
         for obj in scene.objects:
             self._log_object_pose(obj.name, obj.pose.position, g.rpy_quaternion(obj.pose.rpy))
             self._log_object_shape(obj)
         self.robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
         for name, box in g.robot_static_boxes(self.dims).items():
-            self.rec.log(f"world/robot/{name}", _boxes([box], (70, 70, 80, 255)), static=True)
+            self.rec.log(f"world/robot/{name}", _boxes([box], g.ROBOT_COLORS[name]), static=True)
         self._log_robot(self.robot, m.ArmState())
 
     def _log_object_shape(self, obj: SceneObject) -> None:
-        color = g.object_color(obj, self.filled.get(obj.name, []), obj.name == self.held)
+        filled = self.filled.get(obj.name, [])
+        color = g.object_color(obj, filled, obj.name == self.held)
+        label = f"{obj.name} (held)" if obj.name == self.held else obj.name
+        content = g.content_box(obj)
+        if content is not None:
+            if filled:
+                self.rec.log(f"world/objects/{obj.name}/content",
+                             _boxes([content], g.affordance_color(filled[0])))
+            else:
+                self.rec.log(f"world/objects/{obj.name}/content", rr.Clear(recursive=False))
         path = f"world/objects/{obj.name}/shape"
         if isinstance(obj.shape, MeshShape):
             mesh = self._mesh(obj.shape.mesh)
@@ -131,7 +178,7 @@ class EpisodeView:
                 self.rec.log(path, rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
                                              albedo_factor=color))
                 return
-        self.rec.log(path, _boxes(g.object_boxes(obj), color, obj.name))
+        self.rec.log(path, _boxes(g.object_boxes(obj), color, label))
 
     def _mesh(self, path: str) -> Any:
         if path not in self._meshes:
@@ -192,8 +239,7 @@ class EpisodeView:
                                                    quaternion=g.yaw_quaternion(base.theta)))
         self.rec.log("world/robot/lift", rr.Transform3D(translation=(0.0, 0.0, arm.lift_m)))
         for name, box in g.lift_boxes(self.dims, arm.extension_m).items():
-            self.rec.log(f"world/robot/lift/{name}", _boxes([box], (200, 120, 60, 255) if name == "gripper"
-                                                             else (110, 110, 125, 255)))
+            self.rec.log(f"world/robot/lift/{name}", _boxes([box], g.ROBOT_COLORS[name]))
 
     # -- plans and motion -----------------------------------------------------------------
 
@@ -201,13 +247,12 @@ class EpisodeView:
         self.plan = msg
         self.rec.log("world/plan/steps", rr.Clear(recursive=True))
         start = self.robot or m.BaseState(0.0, 0.0, 0.0)
-        for i, (step, base_pts, arm_pts) in enumerate(g.step_paths(msg.motions, start, self.dims)):
-            path = f"world/plan/steps/{i:02d}"
-            if len(base_pts) >= 2:
-                self.rec.log(f"{path}/base", rr.LineStrips3D([base_pts], colors=[PATH_COLOR], radii=0.01,
-                                                             labels=[step]))
-            if arm_pts:
-                self.rec.log(f"{path}/arm", rr.LineStrips3D([arm_pts], colors=[ARM_COLOR], radii=0.006))
+        self._strips = g.step_strips(msg.motions, start, self.dims)
+        for i, strips in enumerate(self._strips):
+            self._log_strips(f"world/plan/steps/{i:02d}", strips, PATH_COLOR, ARM_COLOR, 0.01,
+                             label=f"{i + 1} {strips.step}")
+        self._active = None
+        self._log_active_step()
         event = f"plan {msg.plan_id} ({msg.cause}): {msg.status}, cost {msg.cost}, {len(msg.steps)} steps"
         if msg.reason:
             event += f" - {msg.reason}"
@@ -224,14 +269,10 @@ class EpisodeView:
     def on_motion_reply(self, msg: m.MotionReply, logged: LoggedMessage) -> None:
         start = msg.request.world.robot if msg.request is not None else (self.robot or m.BaseState(0, 0, 0))
         color = PATH_COLOR if msg.feasible else INFEASIBLE_COLOR
-        [(_, base_pts, arm_pts)] = g.step_paths([m.StepMotion(step=msg.step, trajectory=msg.trajectory)],
-                                                start, self.dims)
+        [strips] = g.step_strips([m.StepMotion(step=msg.step, trajectory=msg.trajectory)], start, self.dims)
         self.rec.log("world/plan/motion", rr.Clear(recursive=True))
-        if len(base_pts) >= 2:
-            self.rec.log("world/plan/motion/base", rr.LineStrips3D([base_pts], colors=[color], radii=0.008,
-                                                                   labels=[msg.step]))
-        if arm_pts:
-            self.rec.log("world/plan/motion/arm", rr.LineStrips3D([arm_pts], colors=[color], radii=0.005))
+        # unlabelled: the plan's own paths carry the step names, twice would only clutter
+        self._log_strips("world/plan/motion", strips, color, color, 0.008)
         if msg.samples:
             self.rec.log("world/plan/motion/samples",
                          rr.Points3D([(x, y, 0.02) for x, y, _ in msg.samples], colors=[color], radii=0.015))
@@ -239,9 +280,34 @@ class EpisodeView:
             self.rec.log("logs/motion", rr.TextLog(f"{msg.step}: infeasible at {msg.stage} ({msg.reason})",
                                                    level=rr.TextLogLevel.WARN))
 
+    def _log_strips(self, path: str, strips: g.StepStrips, base_color: g.Rgba, arm_color: g.Rgba,
+                    radius_m: float, label: str | None = None) -> None:
+        """A step's base path as a line; its gripper waypoints as points, joined where they follow on."""
+        if len(strips.base) >= 2:
+            self.rec.log(f"{path}/base", rr.LineStrips3D([strips.base], colors=[base_color], radii=radius_m,
+                                                         labels=[label] if label else None))
+        arm = [s for s in (strips.pre_arm, strips.arm) if s]
+        if arm:
+            self.rec.log(f"{path}/arm", rr.LineStrips3D(arm, colors=[arm_color] * len(arm),
+                                                        radii=radius_m * 0.6))
+            self.rec.log(f"{path}/arm_waypoints", rr.Points3D([p for s in arm for p in s], colors=[arm_color],
+                                                              radii=radius_m * 1.5))
+
+    def _log_active_step(self) -> None:
+        """The executing step's paths drawn again, white and thicker, so it stands out of the plan."""
+        index = self.status.step_index if self.status is not None else -1
+        key = (self.plan.plan_id if self.plan is not None else -1, index)
+        if key == self._active:
+            return
+        self._active = key
+        self.rec.log("world/plan/active", rr.Clear(recursive=True))
+        if 0 <= index < len(self._strips):
+            self._log_strips("world/plan/active", self._strips[index], ACTIVE_COLOR, ACTIVE_COLOR, 0.018)
+
     def on_status(self, msg: m.EpisodeStatus, logged: LoggedMessage) -> None:
         self.status = msg
         self._log_plan_text()
+        self._log_active_step()
 
     def _log_plan_text(self) -> None:
         lines: list[str] = []
@@ -359,7 +425,7 @@ def run_view(args: argparse.Namespace) -> int:
         print("tamp view: no display to open the viewer on; use --save OUT.rrd, --web or --connect",
               file=sys.stderr)
         return 2
-    rec = rr.script_setup(args, APP_ID, default_blueprint=blueprint())
+    rec = rr.script_setup(args, APP_ID, default_blueprint=blueprint(first_scene(messages)))
     view = build_view(messages, rec, rate_hz=args.rate_hz)
     rec.flush()
     if view.skipped:

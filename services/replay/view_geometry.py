@@ -146,6 +146,37 @@ def gripper_point(d: StretchDims, base: m.BaseState, lift_m: float, extension_m:
     return (float(x), float(y), float(local[2]))
 
 
+@dataclass(frozen=True)
+class StepStrips:
+    """What one plan step draws: its base path and the gripper's waypoints, in world coordinates.
+
+    ``pre_arm`` are the arm moves made at the base pose before the base drives, ``arm`` those at
+    the end of the base path; they are separate strips, as joining them would draw a gripper line
+    straight across the room that the gripper never travels.
+    """
+
+    step: str
+    base: list[Vec3]
+    pre_arm: list[Vec3]
+    arm: list[Vec3]
+
+
+def step_strips(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDims) -> list[StepStrips]:
+    """The strips of each step, the base pose carried from step to step as the bridge executes them."""
+    out: list[StepStrips] = []
+    base = start
+    for motion in motions:
+        traj = motion.trajectory
+        base_pts = [(float(x), float(y), 0.01) for x, y, _ in traj.base]
+        pre_arm = [gripper_point(d, base, z, ext) for z, ext in traj.pre_arm]
+        if traj.base:
+            x, y, theta = traj.base[-1]
+            base = m.BaseState(x, y, theta)
+        arm = [gripper_point(d, base, z, ext) for z, ext in traj.arm]
+        out.append(StepStrips(motion.step, base_pts, pre_arm, arm))
+    return out
+
+
 def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDims
                ) -> list[tuple[str, list[Vec3], list[Vec3]]]:
     """(step, base path points, gripper path points) of each step, the base carried from step to step.
@@ -153,18 +184,7 @@ def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDi
     The gripper path runs through the pre-drive arm moves (at the base before it drives),
     then the arm moves at the end of the base path, in the order the bridge executes them.
     """
-    out: list[tuple[str, list[Vec3], list[Vec3]]] = []
-    base = start
-    for motion in motions:
-        traj = motion.trajectory
-        base_pts = [(float(x), float(y), 0.01) for x, y, _ in traj.base]
-        arm_pts = [gripper_point(d, base, z, ext) for z, ext in traj.pre_arm]
-        if traj.base:
-            x, y, theta = traj.base[-1]
-            base = m.BaseState(x, y, theta)
-        arm_pts += [gripper_point(d, base, z, ext) for z, ext in traj.arm]
-        out.append((motion.step, base_pts, arm_pts))
-    return out
+    return [(s.step, s.base, s.pre_arm + s.arm) for s in step_strips(motions, start, d)]
 
 
 _FACT = re.compile(r"^has_(\w+)\((\w+)\)$")
@@ -189,16 +209,45 @@ _PALETTE: dict[str, Rgba] = {
 OBSTACLE: Rgba = (150, 150, 150, 255)
 TOOL: Rgba = (120, 170, 210, 255)
 HELD: Rgba = (240, 200, 40, 255)
+CONTENT_FILL = 0.6  # a filled container is drawn filled to this fraction of its height
+
+ROBOT_COLORS: dict[str, Rgba] = {  # light enough to stand out on the viewer's dark background
+    "base": (75, 85, 110, 255),
+    "mast": (150, 155, 170, 255),
+    "carriage": (175, 180, 195, 255),
+    "arm": (205, 210, 220, 255),
+    "gripper": (230, 90, 200, 255),  # the colour of the gripper waypoints it follows
+}
+
+
+def affordance_color(name: str) -> Rgba:
+    """The colour of a content ("liquid": soup brown); a stable made-up one for others."""
+    if name in _PALETTE:
+        return _PALETTE[name]
+    hue = (sum(map(ord, name)) * 37) % 255
+    return (hue, 255 - hue, 140, 255)
 
 
 def object_color(obj: SceneObject, filled: list[str], held: bool) -> Rgba:
-    """Grey obstacles, blue tools, an affordance colour once the object has it, yellow when held."""
+    """The colour of an object's own shape.
+
+    A container keeps its colour and shows its content as a box inside (:func:`content_box`);
+    any other object takes the colour of what it holds, so a ladle of soup is soup-coloured
+    even while it is carried. Otherwise yellow when held, blue for tools, grey for obstacles.
+    """
+    if filled and obj.shape != "container":
+        return affordance_color(filled[0])
     if held:
         return HELD
-    if filled:
-        name = filled[0]
-        if name in _PALETTE:
-            return _PALETTE[name]
-        hue = (sum(map(ord, name)) * 37) % 255  # stable colour for affordances without one
-        return (hue, 255 - hue, 140, 255)
     return TOOL if obj.affordances else OBSTACLE
+
+
+def content_box(obj: SceneObject) -> Box | None:
+    """The content of a filled container: a box inside its walls (None for other shapes)."""
+    if obj.shape != "container":
+        return None
+    walls = object_boxes(obj)
+    bottom, wall = walls[0], walls[1]
+    t = bottom.half_size[2] * 2
+    hx, hy, h = obj.properties.length / 2 - t, obj.properties.width / 2 - t, wall.half_size[2] * 2
+    return box_from_bounds((-hx, hx), (-hy, hy), (t, max(t, CONTENT_FILL * h)))

@@ -35,7 +35,7 @@ def _scene() -> dict:
 def _episode(tmp_path):
     entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", 0, 0)]
     drive = m.Trajectory(base=[(0.5, 0.5, 0.0), (1.0, 1.5, 1.57)])
-    reach = m.Trajectory(arm=[(0.5, 0.0), (0.5, 0.3)])
+    reach = m.Trajectory(pre_arm=[(0.6, 0.0)], arm=[(0.5, 0.0), (0.5, 0.3)])
     plan = m.PlanMsg(episode_id="e", plan_id=1, status="solved", cost=2,
                      steps=["move_base loc1", "grasp ladle"],
                      motions=[m.StepMotion(step="move_base loc1", trajectory=drive),
@@ -49,8 +49,9 @@ def _episode(tmp_path):
         status = m.EpisodeStatus(episode_id="e", state="executing", step_index=i // 20, plan=plan.steps)
         if i % 20 == 0:
             entries.append((m.EPISODE_STATUS.key, status, "planner", t + 1, t + 1))
-        facts = ["has_liquid(ladle)"] if i >= 30 else []
+        facts = ["has_liquid(ladle)", "has_liquid(pot)"] if i >= 30 else []
         world = m.WorldState(revision=i, robot=state.base, arm=state.arm, facts=facts,
+                             held="ladle" if i >= 25 else None,
                              objects=[m.ObjectState(name="ladle",
                                                     pose=m.Pose(position=(1.0, 2.0 - 0.01 * i, 0.0)))])
         entries.append((m.WORLD_STATE.key, world, "mocap", t + 2, t + 2))
@@ -107,7 +108,20 @@ def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
     pot_boxes = _values(entities["/world/objects/pot/shape"], "half_size")
     assert len(pot_boxes[0]) == 5  # an open container: bottom and four walls
     ladle_colors = _instances(entities["/world/objects/ladle/shape"], "color")
-    assert len(set(ladle_colors)) == 2  # turns "filled" when has_liquid(ladle) appears
+    # a tool, then held, then soup-coloured once has_liquid(ladle) appears while still held
+    assert len(set(ladle_colors)) == 3 and ladle_colors[0] != ladle_colors[-1]
+    assert ladle_colors[-1] != ladle_colors[-2]
+    assert "ladle (held)" in _instances(entities["/world/objects/ladle/shape"], "label")
+    pot_colors = set(_instances(entities["/world/objects/pot/shape"], "color"))
+    assert len(pot_colors) == 1  # a filled container keeps its colour and shows its content inside
+    [content] = _instances(entities["/world/objects/pot/content"], "half_size")
+    assert content[2] * 2 < 0.4 and content[0] < 0.15  # inside the walls and below the rim
+    assert _instances(entities["/world/objects/pot/content"], "color")[-1] == ladle_colors[-1]
+    # the executing step drawn again: the drive first (a base path), then the reach (arm only)
+    assert "/world/plan/active/base" in entities and "/world/plan/active/arm" in entities
+    # the reach's gripper moves: one strip before driving, one after, never joined across the room
+    reach_strips = _values(entities["/world/plan/steps/01/arm"], "strip")
+    assert [len(s) for s in reach_strips[0]] == [1, 2]
     docs = " ".join(str(v) for v in _instances(entities["/plan"], "text"))
     assert "▶ grasp ladle" in docs and "step_failed" in docs
 
@@ -207,3 +221,36 @@ def test_step_paths_carry_the_base_and_put_pre_arm_moves_before_driving():
     assert arm1[0] == g.gripper_point(d, start, 0.5, 0.0)
     assert arm1[1] == g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.5, 0.2)
     assert arm2 == [g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.6, 0.1)]
+
+
+def test_colours_put_content_before_held_and_containers_show_content_inside():
+    scene = msgspec.convert(_scene(), sm.Scene)
+    table, pot, ladle = scene.objects
+    assert g.object_color(table, [], False) == g.OBSTACLE and g.object_color(ladle, [], False) == g.TOOL
+    assert g.object_color(ladle, [], True) == g.HELD
+    assert g.object_color(ladle, ["liquid"], True) == g.affordance_color("liquid")  # soup while carried
+    assert g.object_color(pot, ["liquid"], False) == g.TOOL
+    assert g.content_box(ladle) is None
+    box = g.content_box(pot)
+    walls = g.object_boxes(pot)
+    assert box is not None and box.center[2] - box.half_size[2] >= walls[0].half_size[2] * 2 - 1e-9
+    assert box.half_size[0] < pot.properties.length / 2 and box.half_size[1] < pot.properties.width / 2
+    assert g.affordance_color("glitter") == g.affordance_color("glitter") != g.affordance_color("liquid")
+
+
+def test_blueprint_camera_looks_at_the_room_from_the_front(tmp_path):
+    from services.replay import view
+
+    scene = msgspec.convert(_scene(), sm.Scene)
+    eye = view._eye(scene)
+    [target] = eye.look_target.as_arrow_array().to_pylist()
+    [position] = eye.position.as_arrow_array().to_pylist()
+    assert target[0] == pytest.approx(1.5, abs=0.5) and target[1] == pytest.approx(1.5, abs=0.5)
+    assert position[1] < 0.0 and position[2] > 1.0  # in front of the room (-y side), above it
+    log = _episode(tmp_path)
+    from services.replay.replayer import load_log
+
+    messages, _ = load_log(str(log), prog="test")
+    assert view.first_scene(messages) == scene
+    assert view.first_scene(messages[1:]) is None
+    view.blueprint(scene), view.blueprint(None)  # both build
