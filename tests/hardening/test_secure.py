@@ -28,6 +28,7 @@ from services.bus.secure import (
     load_secure_profile,
     make_certificates,
     make_secure_profile,
+    run_with_profile,
 )
 from tests.hardening.netutil import free_port, wait_listening, wait_until
 
@@ -190,3 +191,27 @@ def test_tamp_up_secure_reaches_the_goal(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert "goal holds" in done.stdout
     assert (tmp_path / "secure.mcap").stat().st_size > 0
+
+
+def test_run_with_profile_throws_away_or_keeps_and_reuses(tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    seen: list[SecureProfile] = []
+
+    def run(prof: SecureProfile) -> int:
+        assert prof.credentials_file.is_file()
+        seen.append(prof)
+        return 7
+
+    assert run_with_profile(None, None, run) == 7
+    assert not seen[-1].directory.exists(), "the throw-away profile outlived the run"
+    kept = tmp_path / "kept"
+    assert run_with_profile(str(kept), "tls/127.0.0.1:7999", run) == 7
+    passwords = seen[-1].credentials_file.read_text()
+    assert run_with_profile(str(kept), None, run) == 7
+    assert seen[-1].endpoint == "tls/127.0.0.1:7999"
+    assert seen[-1].credentials_file.read_text() == passwords   # reused, not remade
+    assert run_with_profile(str(kept), "tls/127.0.0.1:8000", run) == 2
+    assert "is for tls/127.0.0.1:7999" in capsys.readouterr().err
+    assert run_with_profile(None, "tcp/127.0.0.1:7447", run) == 2
+    assert "expected tls/<host>:<port>" in capsys.readouterr().err
+    assert len(seen) == 3
