@@ -12,7 +12,8 @@ locked-down bus into one folder:
   ``transport/auth/usrpwd`` and applies ``access_control`` with
   ``default_permission: "deny"``; the ACL subjects match on the username of the
   session, which the router knows because usrpwd authenticated it;
-- ``<service>.json5`` per service: client mode, the CA to trust, its user and password.
+- ``<service>.json5`` per service: client mode, the CA to trust (embedded, base64), its user
+  and password: one self-contained file to copy to the machine that runs the service.
 
 What the ACL allows (`WRITE_KEYS`): every user may receive anything under tamp/**,
 declare subscribers there and see/query liveliness under tamp/health/**; what a
@@ -26,6 +27,7 @@ without an error at the publisher, so a compromised service cannot move the robo
 
 from __future__ import annotations
 
+import base64
 import json
 import secrets
 import subprocess
@@ -185,14 +187,19 @@ def make_secure_profile(directory: str | Path, *, endpoint: str = DEFAULT_SECURE
 
 
 def client_config_dict(endpoint: str, ca_pem: Path | None, user: str | None, password: str | None) -> dict:
-    """A client config connecting to ``endpoint``, trusting ``ca_pem``, as ``user`` (None: anonymous)."""
+    """A client config connecting to ``endpoint``, trusting ``ca_pem``, as ``user`` (None: anonymous).
+
+    The CA goes into the file itself (``root_ca_certificate_base64``) so the file works on
+    another machine without the profile folder next to it.
+    """
     conf: dict = {"mode": "client", "connect": {"endpoints": [endpoint]},
                   "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
                   "transport": {}}
     if user is not None:
         conf["transport"]["auth"] = {"usrpwd": {"user": user, "password": password}}
     if ca_pem is not None:
-        conf["transport"]["link"] = {"tls": {"root_ca_certificate": str(ca_pem)}}
+        ca_b64 = base64.b64encode(Path(ca_pem).read_bytes()).decode("ascii")
+        conf["transport"]["link"] = {"tls": {"root_ca_certificate_base64": ca_b64}}
     return conf
 
 
