@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import natnet
+import natnet.nat_net_client as natnet_client_module
+from natnet.packet_buffer import PacketBuffer
 
 from services.bus import messages as m
 from services.mocap import natnet_protocol as proto
@@ -34,6 +36,30 @@ log = logging.getLogger(__name__)
 PARSE_ERRORS = (struct.error, natnet.NatNetError, UnicodeDecodeError, ValueError, TypeError, IndexError,
                 AssertionError)
 """What natnet raises on a packet it cannot parse (a short buffer is a struct.error)."""
+
+
+
+class BoundedPacketBuffer(PacketBuffer):
+    """natnet's PacketBuffer, refusing to read past the end of the datagram.
+
+    natnet's own ``read_string`` returns "" past the end and ``read_float32_array`` builds a
+    struct format of ``count`` characters before reading, so one corrupt count (4e9 marker
+    names, 4e9 device samples) makes the parser loop or allocate for minutes. Here such a
+    packet fails at once with struct.error, which the source counts as a truncated packet.
+    """
+
+    def read_string(self, max_length: int | None = None, static_length: bool = False) -> str:
+        if self.pointer >= len(self.data):
+            raise struct.error(f"string at byte {self.pointer} is past the end of the packet")
+        return super().read_string(max_length, static_length)
+
+    def read_float32_array(self, count: int) -> tuple[float, ...]:
+        if count * 4 > len(self.data) - self.pointer:
+            raise struct.error(f"{count} floats at byte {self.pointer} run past the end of the packet")
+        return super().read_float32_array(count)
+
+
+natnet_client_module.PacketBuffer = BoundedPacketBuffer  # what NatNetClient wraps each datagram in
 
 RESTART_JUMP_S = 1.0
 """A Motive timestamp this far backwards means Motive restarted: re-anchor rather than drop forever."""
