@@ -13,6 +13,10 @@ Baselines, measured in the same run:
 - without --quick also `tamp up --secure` (TLS, usrpwd, ACL) against the plain episode:
   the ratio is the price of the secure profile.
 
+Without --quick every figure is the median of 3 runs, the kinds interleaved; with
+--quick one run of each (no secure episode). One episode is a long, noisy sample on a
+shared machine: compare ratios, not seconds.
+
     python benchmarks/bench_episode.py [--quick] [--json PATH]
 """
 
@@ -21,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -61,17 +66,25 @@ def episode_s(secure: bool = False) -> float:
 
 
 def run(quick: bool = False) -> list[dict[str, Any]]:
-    """Rows {name, value, unit, baseline, ratio} for `tamp bench`."""
-    offline = _timed(["plan", SCENE], "tamp plan")
-    plain = episode_s()
+    """Rows {name, value, unit, baseline, ratio} for `tamp bench` (medians; plain and secure interleaved)."""
+    repeats = 1 if quick else 3
+    offline_runs: list[float] = []
+    plain_runs: list[float] = []
+    secure_runs: list[float] = []
+    for _ in range(repeats):  # interleaved, so a busy neighbour slows all kinds alike
+        offline_runs.append(_timed(["plan", SCENE], "tamp plan"))
+        plain_runs.append(episode_s())
+        if not quick:
+            secure_runs.append(episode_s(secure=True))
+    offline, plain = statistics.median(offline_runs), statistics.median(plain_runs)
     rows: list[dict[str, Any]] = [
         {"name": "demo1 episode (tamp up --speed 0)", "value": plain, "unit": "s", "baseline": offline,
          "baseline_name": "tamp plan offline", "ratio": plain / offline},
         {"name": "demo1 episode vs target", "value": plain, "unit": "s", "baseline": TARGET_S,
          "baseline_name": "15 s target", "ratio": plain / TARGET_S, "target": "ratio < 1"},
     ]
-    if not quick:
-        secure = episode_s(secure=True)
+    if secure_runs:
+        secure = statistics.median(secure_runs)
         rows.append({"name": "demo1 episode --secure", "value": secure, "unit": "s", "baseline": plain,
                      "baseline_name": "plain episode", "ratio": secure / plain})
     return rows
@@ -79,7 +92,7 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="skip the --secure episode")
+    parser.add_argument("--quick", action="store_true", help="one plain episode, no --secure one")
     parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
     args = parser.parse_args()
     rows = run(quick=args.quick)
