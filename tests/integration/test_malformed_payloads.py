@@ -254,6 +254,14 @@ def bad_commands() -> dict[str, tuple[m.RobotCommand, str]]:
 # -- the test ----------------------------------------------------------------------------------
 
 
+def _decodes(payload: bytes, msg_type: type) -> bool:
+    try:
+        m.decode(payload, msg_type)
+    except (msgspec.ValidationError, msgspec.DecodeError):
+        return False
+    return True
+
+
 def _send_everything(probe: Probe) -> tuple[int, int]:
     """Publish every payload; returns (refused payloads per key, payloads sent in all)."""
     per_key = 0
@@ -314,7 +322,11 @@ def test_services_survive_and_count_malformed_payloads(system: System) -> None:
         assert fragment in statuses[0][1], (cid, statuses)
 
     # every service counted exactly the refused payloads on the keys it decodes
-    expected = {service: dict.fromkeys(sorted(keys), per_key) for service, keys in SUBSCRIBED.items()}
+    # the odd clocks count only if this schema refuses them (today it accepts all: see tests.fuzz.malformed)
+    odd_refused = sum(1 for p in accepted_oddities(m.SimClock).values() if not _decodes(p, m.SimClock))
+    expected = {service: {key: per_key + (odd_refused if key == m.SIM_CLOCK.key else 0)
+                          for key in sorted(keys)}
+                for service, keys in SUBSCRIBED.items()}
     assert wait_for(lambda: all(probe.dropped(s) == expected[s] for s in SUBSCRIBED), 20.0), (
         {s: probe.dropped(s) for s in SUBSCRIBED}, expected)
     for name, proc in system.procs.items():
@@ -324,11 +336,11 @@ def test_services_survive_and_count_malformed_payloads(system: System) -> None:
     assert _stop(system.procs["recorder"]) == 0, system.tails()
     summary = system.logs["recorder"].read_text()
     dropped = dict(re.findall(r"(malformed|unknown_key|no_attachment) (\d+)", summary.splitlines()[-1]))
-    assert dropped == {"malformed": str(per_key * len(TARGETS)), "unknown_key": "0",
+    assert dropped == {"malformed": str(per_key * len(TARGETS) + odd_refused), "unknown_key": "0",
                        "no_attachment": str(len(BROKEN_ATTACHMENTS))}, summary
     logged = list(read_messages(system.log_path))
     logged_commands = {msgspec.json.decode(x.data).get("command_id") for x in logged
                        if x.topic == m.ROBOT_COMMAND.key}
     assert set(commands) <= logged_commands
     fuzzer_clocks = [x for x in logged if x.topic == m.SIM_CLOCK.key and x.sender == "fuzzer"]
-    assert len(fuzzer_clocks) == len(accepted_oddities(m.SimClock))
+    assert len(fuzzer_clocks) == len(accepted_oddities(m.SimClock)) - odd_refused
