@@ -18,6 +18,7 @@ moved is stopped first.
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 from dataclasses import dataclass, field
@@ -37,6 +38,8 @@ from services.scene.model import Scene
 REQUIRED_SERVICES = frozenset({"motion", "bridge", "mocap"})
 MAX_REPLANS = 8
 RELEVANT_EVENTS = ("moved", "removed", "lost", "fact_removed")
+MOVED_REPLAN_M = 0.05
+"""An object the rest of the plan uses that is this far from where it was planned with: replan."""
 
 
 class Port(Protocol):
@@ -146,6 +149,7 @@ class Executive:
         self.plan: list[str] = []
         self._checks = 0
         self._previous: SymbolicState | None = None
+        self._planned_at: dict[str, tuple[float, float, float]] = {}
 
     # -- outputs -------------------------------------------------------------
 
@@ -213,6 +217,7 @@ class Executive:
             raise EpisodeEnd("infeasible", f"goal object(s) no longer in the world: {', '.join(missing)}")
         self.plan_id += 1
         self.plan = []
+        self._planned_at = {o.name: o.pose.position for o in world.objects}
         self.status("planning", reason=cause)
         scene_dict = scene_to_dict(scene)
         seed = self.seed + 1000 * self.plan_id
@@ -264,10 +269,11 @@ class Executive:
                 fb = self.inputs.feedback.get(timeout=0.05)
             except queue.Empty:
                 waited += 0.05
-                event = self._relevant_event(index)
-                if event is not None:
+                try:
+                    self._check_events(index, during=True)
+                except Replan as why:
                     self._stop_robot()
-                    raise Replan(f"world changed during {step!r}: {event.kind} {event.object} {event.detail}".strip())
+                    raise Replan(f"{why} (during {step!r})") from None
                 continue
             if fb.command_id != command_id:
                 continue
@@ -298,13 +304,35 @@ class Executive:
                 continue
             if event.kind == "moved" and index < len(self.plan) and _handles(self.plan[index], event.object):
                 continue  # the object this grip/ungrip is handling moves because of it
+            if event.kind == "fact_removed" and not event.detail.startswith("has_"):
+                continue  # where the gripper is, what is inside what: consequences of our own steps
             if event.object in touched:
                 return event
 
-    def _check_events(self, index: int) -> None:
+    def _check_events(self, index: int, *, during: bool = False) -> None:
+        """Before a step: replan if mocap reported, or the world state shows, a change the rest relies on.
+
+        Both are checked because events and states travel on different keys and may arrive
+        in either order; the world state alone decides for objects that moved or vanished.
+        """
         event = self._relevant_event(index)
         if event is not None:
             raise Replan(f"world changed: {event.kind} {event.object} {event.detail}".strip())
+        world = self.inputs.world
+        if world is None:
+            return
+        now = {o.name: o.pose.position for o in world.objects}
+        # objects this plan has picked up by now move because of it
+        done = self.plan[: index + 1] if during else self.plan[:index]
+        handled = {s.split()[1] for s in done if s.startswith("grip ")} | {world.held}
+        for name in sorted(set().union(*(step_objects(s) for s in self.plan[index:]))):
+            if name in handled or name not in self._planned_at:
+                continue
+            if name not in now:
+                raise Replan(f"world changed: removed {name} no longer present")
+            moved = math.dist(now[name], self._planned_at[name])
+            if moved > MOVED_REPLAN_M:
+                raise Replan(f"world changed: moved {name} {moved:.3f} m")
 
     def _drain_events(self) -> None:
         while not self.inputs.events.empty():

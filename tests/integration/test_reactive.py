@@ -1,0 +1,77 @@
+"""Reactive replanning (paper III-B-4) with world changes injected into the simulation.
+
+`tamp up --event T:KIND:ARGS` changes the simulated world at sim time T; the executive must notice from
+what mocap shows (world events, world state), not from being told, and replan from the current state.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from services.bus import messages as m
+from tests.integration.episode import plan_causes, run_up
+
+
+def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
+    # At 2x real time the drive to the ladle (20 s of sim time, starting once the first plan is made,
+    # a few wall seconds in) is long enough in wall time to be interrupted; at --speed 0 it is over
+    # before anyone could react, and the change is caught before the next step instead.
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "2", "--event", "24:move:ladle:1.25,3.1,0.6")
+    assert episode.code == 0, episode.out
+    causes = plan_causes(episode)
+    assert len(causes) >= 2 and "moved ladle" in causes[1], causes
+    stops = [c for c in episode.of(m.ROBOT_COMMAND) if c.kind == "stop"]
+    assert stops, "the drive to the old place is stopped"
+    stopped = [f for f in episode.of(m.ROBOT_FEEDBACK) if f.status == "stopped"]
+    assert [f.command_id for f in stopped] == ["soup_demo1-seed0/p0/s0"], "the first drive was cut short"
+
+
+def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "10:move:ladle:1.25,3.1,0.6")
+    assert episode.code == 0, episode.out
+    assert any("ladle" in c and "moved" in c for c in plan_causes(episode)[1:]), plan_causes(episode)
+    world_after = [w for w in episode.of(m.WORLD_STATE) if w.held == "ladle"]
+    assert next(o.pose.position for o in world_after[0].objects if o.name == "ladle")[0] > 1.2
+    grips = [c for c in episode.of(m.ROBOT_COMMAND) if c.kind == "grip"]
+    world_after = [w for w in episode.of(m.WORLD_STATE) if w.held == "ladle"]
+    assert grips and world_after, "the ladle is gripped at its new place"
+    ladle_at_grip = next(o.pose.position for o in world_after[0].objects if o.name == "ladle")
+    assert ladle_at_grip[0] > 1.2
+
+
+def test_ladle_removed_before_it_is_gripped_switches_to_the_cup(tmp_path) -> None:
+    episode = run_up("soup_ladle_or_cup", tmp_path / "L.mcap", "--event", "10:remove:ladle")
+    assert episode.code == 0, episode.out
+    plans = episode.of(m.PLAN)
+    assert "ladle" in plans[0].steps[0]
+    assert "removed ladle" in plans[-1].cause
+    assert plans[-1].steps[0] == "gofromto idle loc1 cup loc1"
+    assert all("ladle" not in s for s in plans[-1].steps)
+
+
+def test_grip_that_fails_once_is_retried(tmp_path) -> None:
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "1:grip_fail:ladle")
+    assert episode.code == 0, episode.out
+    failed = [f for f in episode.of(m.ROBOT_FEEDBACK) if f.status == "failed"]
+    assert len(failed) == 1
+    plans = episode.of(m.PLAN)
+    assert "grip ladle loc1" in plans[1].cause and "failed" in plans[1].cause
+    assert plans[1].steps[0] == "grip ladle loc1", "replanned from the current state: already at the ladle"
+
+
+def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "10:spill:pot")
+    assert episode.code == 1, episode.out
+    final = episode.of(m.EPISODE_STATUS)[-1]
+    assert final.state == "infeasible" and not final.goal_holds
+    assert "liquid" in final.reason
+    assert "has_liquid(pot)" in episode.of(m.PLAN)[-1].cause
+    assert any(c.kind == "stop" for c in episode.of(m.ROBOT_COMMAND)), "robot left stopped"
+    assert "infeasible" in episode.out
+
+
+@pytest.mark.parametrize("bad", ["nonsense", "5:teleport:ladle", "x:remove:ladle", "5:remove:spoon"])
+def test_bad_event_is_refused_before_anything_runs(tmp_path, bad: str) -> None:
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", bad)
+    assert episode.code == 2, episode.out
+    assert "Traceback" not in episode.out
