@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 
-def screenshot(rrd: Path, png: Path, at_s: float, port: int, timeout_s: float = 60.0) -> None:
-    """Open ``rrd`` in a headless viewer, seek to ``at_s`` and save the viewer as ``png``."""
+def screenshot(rrd: Path, png: Path, at_s: float | None, port: int, timeout_s: float = 60.0) -> None:
+    """Open ``rrd`` in a headless viewer, seek to ``at_s`` (None: where it opens) and save it as ``png``."""
     import rerun_cli
     from rerun.experimental import ViewerClient
 
@@ -29,7 +29,8 @@ def screenshot(rrd: Path, png: Path, at_s: float, port: int, timeout_s: float = 
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{rrd}: still loading after {timeout_s} s")
             time.sleep(0.5)
-        viewer.set_time("sim_time", duration=at_s, play_state="paused")
+        if at_s is not None:
+            viewer.set_time("sim_time", duration=at_s, play_state="paused")
         time.sleep(2.0)  # a few frames for the software renderer to draw the new time
         viewer.save_screenshot(str(png.resolve()))
         deadline = time.monotonic() + timeout_s
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         "pngquant --quality 60-85 --output docs/rerun_demo1.png /tmp/d1/full.png"))
     parser.add_argument("rrd", type=Path)
     parser.add_argument("png", type=Path)
-    parser.add_argument("--at", type=float, default=0.0, help="sim time to show, seconds (default 0)")
+    parser.add_argument("--at", type=float, help="sim time to show, s (default: where the viewer opens)")
     parser.add_argument("--port", type=int, default=9899, help="the headless viewer's gRPC port")
     args = parser.parse_args(argv)
     if not args.rrd.is_file():

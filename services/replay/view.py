@@ -105,6 +105,7 @@ class EpisodeView:
     _meshes: dict[str, Any] = field(default_factory=dict)
     _strips: list[g.StepStrips] = field(default_factory=list)
     _active: tuple[int, int] | None = None
+    _bridge_seen: bool = False
 
     # -- dispatch -----------------------------------------------------------------------
 
@@ -201,8 +202,11 @@ class EpisodeView:
         for obj in msg.objects:
             self._log_object_pose(obj.name, obj.pose.position, obj.pose.orientation)
         self._set_object_states(g.filled_affordances(msg.facts), msg.held)
-        self.robot = msg.robot
-        self._log_robot(msg.robot, msg.arm)
+        if not self._bridge_seen:
+            # the world state's arm is the latest robot state the mocap had, not the one at its
+            # frame's stamp; drawing both made the arm jump, so the bridge's own state wins
+            self.robot = msg.robot
+            self._log_robot(msg.robot, msg.arm)
 
     def _set_object_states(self, filled: dict[str, list[str]], held: str | None) -> None:
         if (filled, held) == (self.filled, self.held) or self.scene is None:
@@ -229,6 +233,7 @@ class EpisodeView:
     # -- robot ----------------------------------------------------------------------------
 
     def on_robot_state(self, msg: m.RobotState, logged: LoggedMessage) -> None:
+        self._bridge_seen = True
         if not self._due("robot", msg.header.stamp_ns):
             return
         self.robot = msg.base

@@ -210,6 +210,7 @@ OBSTACLE: Rgba = (150, 150, 150, 255)
 TOOL: Rgba = (120, 170, 210, 255)
 HELD: Rgba = (240, 200, 40, 255)
 CONTENT_FILL = 0.6  # a filled container is drawn filled to this fraction of its height
+CONTAINER_ALPHA = 150
 
 ROBOT_COLORS: dict[str, Rgba] = {  # light enough to stand out on the viewer's dark background
     "base": (75, 85, 110, 255),
@@ -231,15 +232,17 @@ def affordance_color(name: str) -> Rgba:
 def object_color(obj: SceneObject, filled: list[str], held: bool) -> Rgba:
     """The colour of an object's own shape.
 
-    A container keeps its colour and shows its content as a box inside (:func:`content_box`);
-    any other object takes the colour of what it holds, so a ladle of soup is soup-coloured
-    even while it is carried. Otherwise yellow when held, blue for tools, grey for obstacles.
+    A container keeps its colour, with see-through walls, and shows its content as a box inside
+    (:func:`content_box`); any other object takes the colour of what it holds, so a ladle of
+    soup is soup-coloured even while it is carried. Otherwise yellow when held, blue for tools,
+    grey for obstacles.
     """
     if filled and obj.shape != "container":
         return affordance_color(filled[0])
-    if held:
-        return HELD
-    return TOOL if obj.affordances else OBSTACLE
+    color = HELD if held else TOOL if obj.affordances else OBSTACLE
+    if obj.shape == "container":  # see-through walls: the content shows from any side
+        return (*color[:3], CONTAINER_ALPHA)
+    return color
 
 
 def content_box(obj: SceneObject) -> Box | None:

@@ -229,7 +229,9 @@ def test_colours_put_content_before_held_and_containers_show_content_inside():
     assert g.object_color(table, [], False) == g.OBSTACLE and g.object_color(ladle, [], False) == g.TOOL
     assert g.object_color(ladle, [], True) == g.HELD
     assert g.object_color(ladle, ["liquid"], True) == g.affordance_color("liquid")  # soup while carried
-    assert g.object_color(pot, ["liquid"], False) == g.TOOL
+    assert g.object_color(pot, ["liquid"], False) == g.object_color(pot, [], False)
+    assert g.object_color(pot, [], False)[:3] == g.TOOL[:3] and g.object_color(pot, [], False)[3] < 255
+    assert g.object_color(pot, ["liquid"], True)[:3] == g.HELD[:3]
     assert g.content_box(ladle) is None
     box = g.content_box(pot)
     walls = g.object_boxes(pot)
@@ -254,3 +256,26 @@ def test_blueprint_camera_looks_at_the_room_from_the_front(tmp_path):
     assert view.first_scene(messages) == scene
     assert view.first_scene(messages[1:]) is None
     view.blueprint(scene), view.blueprint(None)  # both build
+
+
+def test_robot_is_drawn_from_the_bridge_state_not_the_world_states_copy(tmp_path, capsys):
+    # the world state carries the latest arm the mocap had, which may not be the one at its stamp
+    def episode(with_bridge: bool) -> set[float]:
+        entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", 0, 0)]
+        for i in range(20):
+            t = SEC + i * SEC // 10
+            if with_bridge:
+                state = m.RobotState(base=m.BaseState(0.5, 0.5, 0.0), arm=m.ArmState(lift_m=0.3))
+                entries.append((m.ROBOT_STATE.key, state, "bridge", t, t))
+            world = m.WorldState(revision=i, robot=m.BaseState(0.5, 0.5, 0.0), arm=m.ArmState(lift_m=0.9),
+                                 objects=[], facts=[])
+            entries.append((m.WORLD_STATE.key, world, "mocap", t + 1, t + 1))
+        name = "bridge" if with_bridge else "nobridge"
+        log = write_log(tmp_path / f"{name}.mcap", entries)
+        out = tmp_path / f"{name}.rrd"
+        assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
+        return {round(t[2], 3) for t in _instances(_columns(out)["/world/robot/lift"], "translation")}
+
+    start = round(m.ArmState().lift_m, 3)  # drawn from the scene, before any state
+    assert episode(with_bridge=True) == {start, 0.3}
+    assert episode(with_bridge=False) == {start, 0.9}  # no bridge in the log: the world state is all there is
