@@ -184,6 +184,13 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
     except SceneError as exc:
         print(f"tamp up: {exc}", file=sys.stderr)
         return 2
+    from services.robot_bridge.events import EventError, check_event_objects, parse_event
+
+    try:
+        check_event_objects([parse_event(text) for text in args.event], {o.name for o in scene.objects})
+    except EventError as exc:
+        print(f"tamp up: {exc}", file=sys.stderr)
+        return 2
     endpoint = profile.endpoint if profile else (args.listen or DEFAULT_ROUTER)
     if not _port_free(endpoint):
         print(f"tamp up: --listen {endpoint}: the address is in use (another router running?)", file=sys.stderr)
