@@ -190,7 +190,16 @@ def test_tamp_up_secure_reaches_the_goal(tmp_path: Path) -> None:
                           cwd=REPO, capture_output=True, text=True, timeout=180)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert "goal holds" in done.stdout
-    assert (tmp_path / "secure.mcap").stat().st_size > 0
+    # Every service's output got through the ACL to the recorder (a key missing from WRITE_KEYS
+    # would be dropped silently by the router and show up here).
+    from mcap.reader import make_reader
+
+    with open(tmp_path / "secure.mcap", "rb") as f:
+        topics = {channel.topic for _, channel, _ in make_reader(f).iter_messages()}
+    expected = {"tamp/scene", "tamp/task", "tamp/plan", "tamp/episode/status", "tamp/motion/request",
+                "tamp/motion/reply", "tamp/robot/command", "tamp/robot/state", "tamp/robot/feedback",
+                "tamp/sim/clock", "tamp/mocap/frame", "tamp/world/state", "tamp/viz/transforms"}
+    assert expected <= topics, f"missing under the ACL: {sorted(expected - topics)}"
 
 
 def test_run_with_profile_throws_away_or_keeps_and_reuses(tmp_path: Path,
