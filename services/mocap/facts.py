@@ -138,3 +138,17 @@ def fact_object(fact: str) -> str:
     if "(" not in fact:
         return "robot"
     return fact[fact.index("(") + 1 :].rstrip(")").split(",")[0]
+
+
+def initial_has(scene: Scene) -> dict[str, set[str]]:
+    """What each object has at the scene's start: the file's ``has`` plus what geometry gives.
+
+    A tool whose tip starts inside a container that has an affordance it is able to hold
+    has it too (demo 2: the ladle in the pot of soup). The planner's initial state, the
+    simulator's initial contents and the world state all start from this, so they agree.
+    """
+    from services.mocap.geometry import quat_from_rpy
+
+    poses = {o.name: m.Pose(position=tuple(o.pose.position), orientation=quat_from_rpy(*o.pose.rpy))
+             for o in scene.objects}
+    return propagate_has(scene, scene_has(scene), inside_pairs(scene, poses))

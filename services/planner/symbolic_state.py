@@ -114,11 +114,9 @@ class SymbolicState:
 
 def initial_state(scene: Scene) -> SymbolicState:
     """The state a scene starts in: robot at idle, nothing held, has-facts and disables from the file."""
-    has: dict[str, set[str]] = {}
-    for obj in scene.objects:
-        names = {aff.name for aff in obj.affordances if aff.has}
-        if names:
-            has[obj.name] = names
+    from services.mocap.facts import initial_has  # the contents geometry gives (a tool in a pot)
+
+    has = {name: kinds for name, kinds in initial_has(scene).items() if kinds}
     disabled = {(a, b) for a, b in scene.task.constraints.disable}
     return SymbolicState(has=has, disabled=disabled)
 

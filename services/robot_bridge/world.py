@@ -75,9 +75,11 @@ class SimWorld:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
+        from services.mocap.facts import initial_has  # the contents geometry gives (a tool in a pot)
+
+        has = initial_has(scene)
         self.bodies: dict[str, Body] = {
-            obj.name: Body(spec=obj, frame=object_frame(obj),
-                           has={a.name for a in obj.affordances if a.has})
+            obj.name: Body(spec=obj, frame=object_frame(obj), has=set(has.get(obj.name, set())))
             for obj in sorted(scene.objects, key=lambda o: o.name)
         }
         self.grasp: Grasp | None = None
