@@ -132,7 +132,7 @@ def build_geometry(obj: SceneObject, transform: np.ndarray) -> ObjectGeometry:
 
 def parse_location(loc: str) -> int | None:
     """The affordance index k (from 1) of a location name "loc<k>", or None if malformed."""
-    if not loc.startswith("loc") or not loc[3:].isdigit():
+    if not loc.startswith("loc") or not (loc[3:].isascii() and loc[3:].isdigit()):  # "loc²" is no int
         return None
     k = int(loc[3:])
     return k if k >= 1 else None

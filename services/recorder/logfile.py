@@ -84,7 +84,7 @@ def schema_version_of(schema: Schema) -> int | None:
     except (ValueError, AttributeError):
         return None
     _, sep, tail = str(schema_id).rpartition("/v")
-    return int(tail) if sep and tail.isdigit() else None
+    return int(tail) if sep and tail.isascii() and tail.isdigit() else None  # "v²" is no int
 
 
 @dataclass
