@@ -25,7 +25,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of steps")
     parser.add_argument("--pddl-dir", metavar="DIR",
                         help="write domain.pddl and problem.pddl (final iteration)")
-    parser.add_argument("--mode", "--feasibility", dest="mode", choices=MODES, default="paper", help="feasibility loop (default: paper)")
+    parser.add_argument("--mode", "--feasibility", dest="mode", choices=MODES, default="paper",
+                        help="feasibility loop (default: paper)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the motion sampling (default 0)")
     parser.add_argument("--max-iterations", type=int, default=10, help="bound of the feasibility loop")
     parser.add_argument("--no-motion", action="store_true", help="symbolic planning only, no motion check")

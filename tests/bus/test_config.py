@@ -8,7 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from services.bus.config import DEFAULT_ROUTER, BusConfigError, BusOptions, add_bus_arguments, build_config, options_from_args
+from services.bus.config import (
+    DEFAULT_ROUTER,
+    BusConfigError,
+    BusOptions,
+    add_bus_arguments,
+    build_config,
+    options_from_args,
+)
 
 
 def parse(argv: list[str]) -> BusOptions:

@@ -19,7 +19,7 @@ import zenoh
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import parse_attachment
-from tests.integration.episode import REPO, EPISODE_TIMEOUT_S, Episode, free_port, rate_hz, run_up
+from tests.integration.episode import EPISODE_TIMEOUT_S, REPO, Episode, free_port, rate_hz, run_up
 
 DEMO1_PLAN = [
     "gofromto idle loc1 ladle loc1",
