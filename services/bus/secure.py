@@ -122,8 +122,18 @@ def _openssl(args: list[str], where: Path) -> None:
         raise SecureProfileError(f"openssl {args[0]} failed: {done.stderr.strip().splitlines()[-1:]}")
 
 
-def make_certificates(directory: Path, host: str, *, prefix: str = "") -> tuple[Path, Path, Path]:
-    """A throw-away CA and a router certificate for ``host``: (ca.pem, router.pem, router.key)."""
+def _subject_alt_names(hosts: tuple[str, ...]) -> str:
+    """The certificate's names: IP entries for addresses, DNS entries for names, always localhost."""
+    names = []
+    for host in dict.fromkeys((*hosts, "localhost")):
+        is_ip = host.replace(".", "").isdigit() or ":" in host
+        names.append(f"IP:{host}" if is_ip else f"DNS:{host}")
+    return ",".join(names)
+
+
+def make_certificates(directory: Path, hosts: tuple[str, ...], *,
+                      prefix: str = "") -> tuple[Path, Path, Path]:
+    """A throw-away CA and a router certificate valid for ``hosts``: (ca.pem, router.pem, router.key)."""
     ca_key, ca_pem = directory / f"{prefix}ca.key", directory / f"{prefix}ca.pem"
     key, csr = directory / f"{prefix}router.key", directory / f"{prefix}router.csr"
     pem, ext = directory / f"{prefix}router.pem", directory / f"{prefix}router.ext"
@@ -133,9 +143,7 @@ def make_certificates(directory: Path, host: str, *, prefix: str = "") -> tuple[
               "-addext", "basicConstraints=critical,CA:TRUE",
               "-addext", "keyUsage=critical,keyCertSign,cRLSign"],
              directory)
-    san = f"IP:{host}" if host.replace(".", "").isdigit() or ":" in host else f"DNS:{host}"
-    if host != "localhost":
-        san += ",DNS:localhost"
+    san = _subject_alt_names(hosts)
     ext.write_text(f"basicConstraints=CA:FALSE\nkeyUsage=digitalSignature,keyEncipherment\n"
                    f"extendedKeyUsage=serverAuth\nsubjectAltName={san}\n")
     _openssl(["req", "-newkey", "rsa:2048", "-nodes", "-keyout", str(key), "-out", str(csr),
@@ -154,12 +162,17 @@ def _write_json5(path: Path, data: dict) -> None:
 
 
 def make_secure_profile(directory: str | Path, *, endpoint: str = DEFAULT_SECURE_ENDPOINT,
-                        services: tuple[str, ...] = SERVICES) -> SecureProfile:
-    """Write throw-away credentials, certificates and configs into ``directory`` (made if missing)."""
+                        services: tuple[str, ...] = SERVICES,
+                        router_names: tuple[str, ...] = ()) -> SecureProfile:
+    """Write throw-away credentials, certificates and configs into ``directory`` (made if missing).
+
+    router_names: more addresses/names clients may reach the router by (e.g. its address on each
+    network when the router listens on 0.0.0.0); the certificate is valid for them too.
+    """
     root = Path(directory).resolve()
     host = _endpoint_host(endpoint)
     root.mkdir(parents=True, exist_ok=True)
-    ca_pem, cert_pem, cert_key = make_certificates(root, host)
+    ca_pem, cert_pem, cert_key = make_certificates(root, (host, *router_names))
     passwords = {service: secrets.token_urlsafe(24) for service in services}
     credentials = root / "credentials.txt"
     credentials.write_text("".join(f"{user}:{pw}\n" for user, pw in sorted(passwords.items())))

@@ -9,6 +9,8 @@ and the router, as it would between a workstation, the robot and the mocap PC.
 The namespaces have no other interface and no default route, so no traffic can
 leave them; the addresses exist only inside namespaces this test creates and
 deletes (in a finally). Needs root and `ip`; skipped with the reason otherwise.
+The secure variant runs the same on the secure profile (TLS with one certificate for the
+router's two addresses, a user per service, the ACL), each service given only its own config file.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import pytest
 
+from services.bus.secure import make_secure_profile
 from services.launcher import service_argvs
 from tests.hardening.netutil import wait_until
 
@@ -120,19 +123,30 @@ def tcp_reachable(where: str, host: str, port: int) -> bool:
     return done.returncode == 0
 
 
-def test_demo1_reaches_the_goal_across_three_namespaces(namespaces: None, tmp_path: Path) -> None:
+@pytest.mark.parametrize("secure", [False, True], ids=["tcp", "secure"])
+def test_demo1_goal_across_three_namespaces(namespaces: None, tmp_path: Path, secure: bool) -> None:
+    """secure: the router listens on TLS with usrpwd and the ACL; each client has only its own file."""
     from mcap.reader import make_reader
 
     log = tmp_path / "netns.mcap"
     opts = argparse.Namespace(speed=0.0, event=[], feasibility="paper", seed=0)
-    planning_ep = f"tcp/{LINKS['planning'][2]}:{PORT}"
-    robot_ep = f"tcp/{LINKS['robot'][2]}:{PORT}"
+    proto = "tls" if secure else "tcp"
+    planning_ep = f"{proto}/{LINKS['planning'][2]}:{PORT}"
+    robot_ep = f"{proto}/{LINKS['robot'][2]}:{PORT}"
     planning = service_argvs(opts, str(SCENE), "soup_demo1", log, planning_ep)
     robot = service_argvs(opts, str(SCENE), "soup_demo1", log, robot_ep)
+    router_argv = [sys.executable, "-m", "services.cli", "router", "--listen", f"{proto}/0.0.0.0:{PORT}"]
+    if secure:
+        # One certificate valid for the router's address on both links.
+        profile = make_secure_profile(tmp_path / "secure", endpoint=planning_ep,
+                                      router_names=(LINKS["robot"][2],))
+        router_argv += ["--config", str(profile.router_config)]
+        for argvs in (planning, robot):
+            for name, argv in argvs.items():
+                argv += ["--config", str(profile.client_config(name))]
     procs = Procs(tmp_path)
     try:
-        procs.start("router", "router", [sys.executable, "-m", "services.cli", "router",
-                                         "--listen", f"tcp/0.0.0.0:{PORT}"])
+        procs.start("router", "router", router_argv)
         wait_until(lambda: tcp_reachable("planning", LINKS["planning"][2], PORT)
                    and tcp_reachable("robot", LINKS["robot"][2], PORT), 30, "the router from both namespaces",
                    poll_s=0.1)

@@ -172,7 +172,7 @@ def test_recorder_may_subscribe_but_not_publish_on_the_robot_keys(profile: Secur
 
 
 def test_tls_with_another_ca_is_refused(profile: SecureProfile, tmp_path: Path) -> None:
-    other_ca, _, _ = make_certificates(tmp_path, "127.0.0.1", prefix="other-")
+    other_ca, _, _ = make_certificates(tmp_path, ("127.0.0.1",), prefix="other-")
     password = dict(line.split(":", 1) for line in profile.credentials_file.read_text().split())["planner"]
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         open_with(tmp_path, "other-ca", client_config_dict(profile.endpoint, other_ca, "planner", password))
