@@ -81,7 +81,7 @@ def schema_version_of(schema: Schema) -> int | None:
         return None
     try:
         schema_id = json.loads(schema.data).get("$id", "")
-    except (ValueError, AttributeError):
+    except (ValueError, AttributeError, RecursionError):
         return None
     _, sep, tail = str(schema_id).rpartition("/v")
     return int(tail) if sep and tail.isascii() and tail.isdigit() else None  # "v²" is no int
@@ -192,7 +192,7 @@ class LogReader:
     def _check_header_version(self, topic: str, record: Message) -> None:
         try:
             version = _PROBE.decode(record.data).header.version
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except (msgspec.DecodeError, msgspec.ValidationError, RecursionError):  # deep nesting: too
             return  # not our concern here: decoding the message itself reports it
         if version != m.SCHEMA_VERSION:
             raise SchemaVersionError(
