@@ -180,6 +180,23 @@ commands = st.builds(
 )
 
 
+plausible_commands = st.builds(
+    m.RobotCommand,
+    command_id=st.just("c1"),
+    kind=st.sampled_from(["trajectory", "grip", "ungrip"]),
+    trajectory=st.builds(
+        m.Trajectory,
+        base=st.lists(st.tuples(st.floats(0.4, 3.6), st.floats(0.4, 3.6), st.floats(-7.0, 7.0)), max_size=3),
+        arm=st.lists(st.tuples(st.floats(sm.LIFT_MIN_M, sm.LIFT_MAX_M), st.floats(sm.ARM_MIN_M, sm.ARM_MAX_M)),
+                     max_size=3),
+        gripper_m=st.one_of(st.none(), st.floats(sm.GRIPPER_MIN_M, sm.GRIPPER_MAX_M)),
+        gripper_first=st.booleans()),
+    object=st.sampled_from(["", "ladle", "bowl", "pot"]),
+    speeds=st.dictionaries(st.sampled_from(sorted(SPEED_LIMITS)), st.floats(0.01, 0.05), max_size=2),
+)
+"""Commands the safety check should mostly let through, so the robot really runs them."""
+
+
 def _within_limits(cmd: m.RobotCommand) -> bool:
     """An independent statement of the joint and speed limits a passed command must respect."""
     lift = (sm.LIFT_MIN_M - 1e-9, sm.LIFT_MAX_M + 1e-9)
@@ -198,7 +215,8 @@ def _within_limits(cmd: m.RobotCommand) -> bool:
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(cmd=commands, stamp_ns=st.integers(0, 10**10))
+@given(cmd=st.one_of(plausible_commands, commands),
+       stamp_ns=st.one_of(st.integers(9 * 10**9, 10**10), st.integers(0, 10**10)))
 def test_check_command_refuses_or_passes_and_the_robot_runs_what_passes(cmd, stamp_ns):
     cmd.header = m.Header(sender="fuzzer", seq=0, stamp_ns=stamp_ns)
     backend = SimStretch(SCENE)
