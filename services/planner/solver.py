@@ -11,6 +11,7 @@ subprocess, reading the SAS task on stdin in a private temporary directory.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import os
 import re
@@ -44,10 +45,15 @@ class SolveResult:
 
 
 def downward_root() -> Path:
-    """The directory of the Fast Downward distribution shipped by up-fast-downward."""
-    import up_fast_downward
+    """The directory of the Fast Downward distribution shipped by up-fast-downward.
 
-    return Path(up_fast_downward.__file__).resolve().parent / "downward"
+    Found without importing the package: its __init__ pulls in unified_planning, which
+    only its planner classes need, not the binary we run.
+    """
+    spec = importlib.util.find_spec("up_fast_downward")
+    if spec is None or not spec.submodule_search_locations:
+        raise SolverError("Fast Downward is not installed: pip install up-fast-downward")
+    return Path(next(iter(spec.submodule_search_locations))).resolve() / "downward"
 
 
 def search_binary() -> Path:
