@@ -4,8 +4,10 @@ The real services run as processes on a real Zenoh router (recorder, mocap, moti
 planner). A probe publishes every kind of :mod:`tests.fuzz.malformed` payload on ten keys, a
 few odd-but-valid ones, payloads with broken attachments, and well-formed messages that are
 semantically wrong. Then: every process is alive and healthy, a valid MotionRequest still gets
-a feasible reply, each semantically wrong request got a refusal, and each service's DropReport
-on tamp/drops/<service> counts exactly the refused payloads on the keys it subscribes to.
+a feasible reply, a valid RobotCommand still runs to success, mocap still publishes frames,
+each semantically wrong request got a refusal that says why, and each service's DropReport
+on tamp/drops/<service> counts exactly the refused payloads on the keys it subscribes to. The
+recorder drops exactly the refused payloads and the broken attachments, and its log reads back.
 
 The planner runs a scene whose goal already holds, so its episode is over at once and the
 bridge is idle: the refusal reasons checked below are then the commands' own faults, not "busy".
@@ -94,12 +96,18 @@ class Probe:
     replies: dict[str, m.MotionReply] = field(default_factory=dict)
     feedback: dict[str, list[m.RobotFeedback]] = field(default_factory=dict)
     sim_ns: int = 0
+    mocap_frames: int = 0
 
     def start(self) -> None:
+        self.bus.subscribe(m.MOCAP_FRAME, self._on_frame)
         self.bus.subscribe(m.DROPS, self._on_drops)
         self.bus.subscribe(m.MOTION_REPLY, self._on_reply)
         self.bus.subscribe(m.ROBOT_FEEDBACK, self._on_feedback)
         self.bus.subscribe(m.SIM_CLOCK, self._on_clock)
+
+    def _on_frame(self, msg: m.MocapFrame) -> None:
+        with self.lock:
+            self.mocap_frames += 1
 
     def _on_drops(self, msg: m.DropReport) -> None:
         with self.lock:
@@ -307,6 +315,14 @@ def test_services_survive_and_count_malformed_payloads(system: System) -> None:
     probe.bus.publish(m.MOTION_REQUEST, valid)
     assert wait_for(lambda: "valid" in probe.replies, REPLY_TIMEOUT_S), system.tails()
     assert probe.replies["valid"].feasible, probe.replies["valid"].reason
+    # the bridge still runs a good command, and mocap still turns the simulator's truth into frames
+    frames_before = probe.mocap_frames
+    probe.bus.publish(m.ROBOT_COMMAND, m.RobotCommand(command_id="good", kind="trajectory",
+                                                      trajectory=m.Trajectory(arm=[(0.5, 0.1)])),
+                      stamp_ns=probe.sim_ns)
+    assert wait_for(lambda: [f.status for f in probe.feedback.get("good", [])] == ["accepted", "succeeded"],
+                    REPLY_TIMEOUT_S), (probe.feedback.get("good"), system.tails())
+    assert wait_for(lambda: probe.mocap_frames > frames_before, REPLY_TIMEOUT_S), system.tails()
 
     # semantically wrong requests and commands: refusals that say why, not crashes
     assert wait_for(lambda: all(rid in probe.replies for rid in motion_requests), REPLY_TIMEOUT_S), (
