@@ -18,6 +18,7 @@ moved is stopped first.
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import threading
@@ -34,6 +35,8 @@ from services.planner.steps import command_for, expected_after, step_objects
 from services.planner.symbolic_state import SymbolicState, goal_holds, state_from_world
 from services.scene.load import scene_to_dict
 from services.scene.model import Scene
+
+log = logging.getLogger(__name__)
 
 REQUIRED_SERVICES = frozenset({"motion", "bridge", "mocap"})
 MAX_REPLANS = 8
@@ -193,11 +196,17 @@ class Executive:
                     continue
                 raise AssertionError("unreachable: _plan_and_execute ends by Replan or EpisodeEnd")
             raise EpisodeEnd("failed", f"gave up after {MAX_REPLANS} replans (last cause: {cause})")
-        except EpisodeEnd as end:
-            if end.state != "succeeded":
-                self._stop_robot()
-            self.status(end.state, reason=end.reason, goal=end.state == "succeeded")
-            return end
+        except EpisodeEnd as ended:
+            end = ended
+        except Exception as exc:  # noqa: BLE001 - e.g. a world state naming unknown objects makes invalid PDDL
+            # the episode must still end with a status: a dead thread would leave `tamp up` waiting forever
+            log.exception("episode %s: planner error", self.episode_id)
+            first_line = (str(exc).splitlines() or [""])[0]
+            end = EpisodeEnd("failed", f"planner error: {type(exc).__name__}: {first_line}")
+        if end.state != "succeeded":
+            self._stop_robot()
+        self.status(end.state, reason=end.reason, goal=end.state == "succeeded")
+        return end
 
     def _symbolic(self, world: m.WorldState) -> SymbolicState:
         state = state_from_world(self.scene, world.facts, world.held, world.held_loc, self._previous)
