@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import shutil
 import subprocess
+import sys
+from pathlib import Path
 
 import msgspec
 import pyarrow as pa
@@ -87,7 +89,9 @@ def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
     log = _episode(tmp_path)
     out = tmp_path / "episode.rrd"
     assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
-    rerun_cli = shutil.which("rerun")
+    # the rerun CLI ships with rerun-sdk next to this interpreter (PATH may not include the venv)
+    beside = Path(sys.executable).parent / "rerun"
+    rerun_cli = str(beside) if beside.exists() else shutil.which("rerun")
     assert rerun_cli is not None
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(out)], capture_output=True, text=True,
                               timeout=120)
