@@ -217,3 +217,25 @@ def test_damaged_files_are_really_damaged(tmp_path):
         data = path.read_bytes()
         assert data != LOG, name
         msgspec.json.encode(name)  # names stay printable
+
+
+attachments = st.one_of(
+    st.none(), st.binary(max_size=40),
+    st.builds(lambda s, q, t: f"{s}\x1f{q}\x1f{t}".encode(), st.text(max_size=8),
+              st.integers(-(2**40), 2**70), st.integers(-(2**70), 2**70)))
+keys = st.sampled_from([t.key for t in m.TOPICS if "*" not in t.key] + ["tamp/log/x", "tamp/nope", "other"])
+
+
+@settings(SETTINGS, max_examples=60)
+@given(samples=st.lists(st.tuples(keys, st.one_of(st.binary(max_size=200), st.just(m.encode(m.SimClock(
+    sim_time_ns=1, speed=1.0)))), attachments), min_size=1, max_size=20))
+def test_the_recorder_writes_or_counts_every_sample(tmp_path_factory, samples):
+    """Regression: a negative or huge seq/stamp in an attachment raised struct.error inside mcap."""
+    out = io.BytesIO()
+    writer = EpisodeWriter(out, scene_name="fuzz", started_utc="2026-01-01T00:00:00Z")
+    outcomes = [writer.add_sample(key, payload, attachment, 10**18) for key, payload, attachment in samples]
+    writer.finish()
+    assert set(outcomes) <= {"written", "malformed", "unknown_key", "no_attachment"}
+    path = tmp_path_factory.mktemp("rec") / "rec.mcap"
+    path.write_bytes(out.getvalue())
+    assert len(list(read_messages(path))) == outcomes.count("written")
