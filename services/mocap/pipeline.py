@@ -19,6 +19,8 @@ from services.mocap.world_state import Thresholds, Update, WorldStateEstimator, 
 from services.scene.model import Scene
 
 VIZ_PERIOD_NS = 1_000_000_000 // 30
+VIZ_MAX_STAMP_NS = 253_402_300_799 * 10**9
+"""The last instant a protobuf Timestamp holds (9999-12-31T23:59:59Z)."""
 
 
 class CountingDrops(DropCounts):
@@ -93,6 +95,8 @@ class MocapPipeline:
             self.bus.publish(m.WORLD_STATE, update.state, stamp_ns=update.stamp_ns)
 
     def _publish_viz(self, frame: Frame) -> None:
+        if not 0 <= frame.stamp_ns <= VIZ_MAX_STAMP_NS:
+            return  # a nonsense stamp (a bad truth sample) cannot be a protobuf Timestamp: no viewer poses
         if self._last_viz_ns is not None and frame.stamp_ns - self._last_viz_ns < self.viz_period_ns:
             return
         self._last_viz_ns = frame.stamp_ns

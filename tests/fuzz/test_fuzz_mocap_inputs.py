@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from services.bus import messages as m
@@ -56,6 +56,10 @@ inputs = st.lists(st.one_of(
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(messages=inputs)
+@example(messages=[  # regression: a stamp past 9999 AD made the viewer poses' protobuf Timestamp raise
+    ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 0, "bridge")),
+    ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 253402300800 * 10**9,
+                       "bridge"))])
 def test_mocap_handlers_take_any_decodable_input(messages):
     bus = FakeBus("mocap")
     pipeline = MocapPipeline(bus, SCENE)
