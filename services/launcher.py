@@ -57,7 +57,7 @@ class Child:
 
     def start(self, log_dir: Path) -> None:
         self.log_path = log_dir / f"{self.name}.log"
-        out = open(self.log_path, "wb")  # noqa: SIM115 - owned by the child for its whole life
+        out = open(self.log_path, "ab")  # noqa: SIM115 - owned by the child (appended to on a restart)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(self.argv, stdout=out, stderr=subprocess.STDOUT, env=env,
                                      stdin=subprocess.DEVNULL, start_new_session=True)
@@ -232,8 +232,14 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
                     raise LaunchError(f"{child.name} did not come up within {START_TIMEOUT_S:.0f} s")
             print(f"tamp up: {child.name} up (pid {child.proc.pid})", flush=True)
         deadline = time.monotonic() + args.timeout
+        restarts = 0
         while not watch.done.wait(0.2):
             dead = [c for c in children if not c.alive()]
+            if dead and restarts < args.restart:
+                for child in dead:
+                    restarts += 1
+                    _restart(child, proc_log_dir, restarts)
+                continue
             if dead:
                 names = ", ".join(f"{c.name} (code {c.proc.returncode})" for c in dead)
                 print(f"tamp up: service died: {names}\n{dead[0].tail()}", file=sys.stderr)
@@ -266,6 +272,21 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
         router.stop()
 
 
+def _restart(child: Child, log_dir: Path, count: int) -> None:
+    """Start a dead service again (a supervisor's job: --restart N).
+
+    A restarted recorder writes a new file beside the first (LOG.restart<N>.mcap) so the part
+    recorded before its death is kept; the others pick up from what the bus tells them.
+    """
+    code = child.proc.returncode if child.proc else None
+    if child.name == "recorder":
+        out = Path(child.argv[child.argv.index("-o") + 1])
+        base = out.with_suffix("").name.split(".restart")[0]
+        child.argv[child.argv.index("-o") + 1] = str(out.with_name(f"{base}.restart{count}.mcap"))
+    child.start(log_dir)
+    print(f"tamp up: {child.name} died (code {code}); restarted (pid {child.proc.pid})", flush=True)
+
+
 def run_router_command(args: argparse.Namespace) -> int:
     """`tamp router`: a Zenoh router in this process until SIGINT/SIGTERM."""
     opts = options_from_args(args)
@@ -296,6 +317,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="feasibility feedback mode of the planner")
     up.add_argument("--seed", type=int, default=0, help="seed of the motion planner's sampling")
     up.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit of the episode (s)")
+    up.add_argument("--restart", type=int, default=0, metavar="N",
+                    help="restart services that die, up to N times in all (default 0: a death ends the episode)")
     up.add_argument("--secure", action="store_true",
                     help="TLS, a user/password per service and deny-by-default access control "
                          "(throw-away credentials unless --secure-dir holds a profile)")

@@ -58,6 +58,7 @@ class Timeouts:
     services_s: float = 60.0
     world_s: float = 30.0
     motion_s: float = 60.0
+    motion_resend_s: float = 5.0
     step_s: float = 600.0
     effect_s: float = 5.0
 
@@ -88,7 +89,8 @@ class Inputs:
 
     def on_world_state(self, msg: m.WorldState) -> None:
         with self.world_cond:
-            if self.world is None or msg.revision >= self.world.revision:
+            # by time, not revision: a restarted mocap counts its revisions from 1 again
+            if self.world is None or msg.header.stamp_ns >= self.world.header.stamp_ns:
                 self.world = msg
             self.world_cond.notify_all()
 
@@ -163,9 +165,17 @@ class Executive:
             reason=reason, goal_holds=goal))
 
     def _motion(self, request_id: str, step: str, mode: str, seed: int, world: m.MotionWorld) -> m.MotionReply:
-        self.port.publish(m.MOTION_REQUEST, m.MotionRequest(request_id=request_id, step=step, mode=mode,
-                                                             seed=seed, world=world))
-        reply = self.inputs.wait_reply(request_id, self.t.motion_s)
+        """Ask motion and wait; the request is sent again now and then, so a restarted motion answers it.
+
+        Motion is pure, so a repeated request (same id) gets the same reply; the first one counts.
+        """
+        request = m.MotionRequest(request_id=request_id, step=step, mode=mode, seed=seed, world=world)
+        reply = None
+        waited = 0.0
+        while reply is None and waited < self.t.motion_s and not self.stop.is_set():
+            self.port.publish(m.MOTION_REQUEST, request)
+            reply = self.inputs.wait_reply(request_id, self.t.motion_resend_s)
+            waited += self.t.motion_resend_s
         if reply is None:
             raise EpisodeEnd("failed", f"no motion reply to {request_id} ({step!r}) within {self.t.motion_s:.0f} s")
         return reply
