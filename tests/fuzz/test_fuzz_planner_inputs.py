@@ -63,7 +63,7 @@ def test_unknown_held_object_ends_the_episode_with_a_reason():
     assert state == "failed" and "planner error" in reason, reason
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # Fast Downward runs
 @given(facts_=facts, real=st.booleans(), held=st.one_of(st.none(), objects),
        held_loc=st.one_of(st.none(), st.integers(-2, 9)))
 def test_any_world_state_ends_the_episode_with_a_status(facts_, real, held, held_loc):

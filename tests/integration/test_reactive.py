@@ -13,10 +13,11 @@ from tests.integration.episode import plan_causes, run_up
 
 
 def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
-    # At 2x real time the drive to the ladle (20 s of sim time, starting once the first plan is made,
-    # a few wall seconds in) is long enough in wall time to be interrupted; at --speed 0 it is over
-    # before anyone could react, and the change is caught before the next step instead.
-    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "2", "--event", "24:move:ladle:1.25,3.1,0.6")
+    # At 1.5x real time the drive to the ladle lasts 20 s of sim time (13 wall seconds) and starts once the
+    # first plan is made (1.5 x planning wall time, a few seconds); at sim 18 s it is under way unless
+    # planning took over 12 s. At --speed 0 the drive is over before anyone could react, and the change
+    # is caught before the next step instead (next test).
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "1.5", "--event", "18:move:ladle:1.25,3.1,0.6")
     assert episode.code == 0, episode.out
     causes = plan_causes(episode)
     assert len(causes) >= 2 and "moved ladle" in causes[1], causes

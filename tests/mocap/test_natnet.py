@@ -35,7 +35,7 @@ from services.mocap.pipeline import MocapPipeline
 from tests.fakebus import FakeBus
 from tests.mocap.scenes import demo2
 
-TIMEOUT_S = 10.0
+TIMEOUT_S = 30.0  # generous: a loaded 2-core CI machine; passing tests never wait it out
 YAW = math.radians(30)
 LADLE_Q = (0.0, 0.0, math.sin(YAW / 2), math.cos(YAW / 2))
 
