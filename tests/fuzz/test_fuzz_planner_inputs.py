@@ -25,7 +25,7 @@ from tests.fuzz.guard import no_hang
 SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
 NAMES = sorted(o.name for o in SCENE.objects)
 PLANNER = Planner()
-TIMEOUTS = Timeouts(services_s=0.1, world_s=0.5, motion_s=0.05, step_s=0.05, effect_s=0.05)
+TIMEOUTS = Timeouts(services_s=0.1, world_s=0.5, motion_s=0.05, motion_resend_s=0.05, step_s=0.05, effect_s=0.05)
 TERMINAL = {"succeeded", "failed", "infeasible"}
 
 objects = st.sampled_from([*NAMES, "ghost", "idle", "Ladle", ""])
