@@ -212,6 +212,7 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
     try:
         router.start(proc_log_dir)
         _wait_port(endpoint, START_TIMEOUT_S, router)
+        print(f"tamp up: router up (pid {router.proc.pid}) on {endpoint}", flush=True)
         launcher_conf = str(profile.client_config("launcher")) if profile else None
         bus = Bus("launcher", build_config(BusOptions(connect=[endpoint], config_file=launcher_conf)))
 
@@ -234,6 +235,9 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
         deadline = time.monotonic() + args.timeout
         restarts = 0
         while not watch.done.wait(0.2):
+            if not router.alive() and restarts < args.restart:
+                restarts += 1
+                _restart(router, proc_log_dir, restarts)
             dead = [c for c in children if not c.alive()]
             if dead and restarts < args.restart:
                 for child in dead:

@@ -280,6 +280,14 @@ class RobotCommand(Message):
     """Optional caps below the robot's limits: base_m_s, base_rad_s, lift_m_s, arm_m_s, gripper_m_s."""
 
 
+class RobotFeedback(Message):
+    """Progress of a command. status: accepted, refused, running, succeeded, failed, stopped."""
+
+    command_id: str
+    status: Literal["accepted", "refused", "running", "succeeded", "failed", "stopped"]
+    reason: str = ""
+
+
 class RobotState(Message):
     """What the robot is doing, at the bridge's rate."""
 
@@ -289,14 +297,8 @@ class RobotState(Message):
     held_loc: int | None = None
     moving: bool = False
     command_id: str = ""
-
-
-class RobotFeedback(Message):
-    """Progress of a command. status: accepted, refused, running, succeeded, failed, stopped."""
-
-    command_id: str
-    status: Literal["accepted", "refused", "running", "succeeded", "failed", "stopped"]
-    reason: str = ""
+    last_feedback: RobotFeedback | None = None
+    """The latest feedback the bridge gave (repeated at its rate, so a lost feedback is recovered)."""
 
 
 # --- simulation -----------------------------------------------------------

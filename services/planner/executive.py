@@ -86,6 +86,7 @@ class Inputs:
     feedback: queue.Queue[m.RobotFeedback] = field(default_factory=queue.Queue)
     replies: dict[str, m.MotionReply] = field(default_factory=dict)
     replies_cond: threading.Condition = field(default_factory=threading.Condition)
+    _repeated: tuple[str, str] | None = None
 
     def on_world_state(self, msg: m.WorldState) -> None:
         with self.world_cond:
@@ -99,6 +100,15 @@ class Inputs:
 
     def on_feedback(self, msg: m.RobotFeedback) -> None:
         self.feedback.put(msg)
+
+    def on_robot_state(self, msg: m.RobotState) -> None:
+        """The bridge repeats its latest feedback in every state: recovers one lost in a network outage."""
+        last = msg.last_feedback
+        if last is not None and last.status in ("succeeded", "failed", "refused", "stopped"):
+            key = (last.command_id, last.status)
+            if key != self._repeated:
+                self._repeated = key
+                self.feedback.put(last)
 
     def on_motion_reply(self, msg: m.MotionReply) -> None:
         with self.replies_cond:

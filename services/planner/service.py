@@ -39,6 +39,7 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.WORLD_STATE, executive.inputs.on_world_state)
         bus.subscribe(m.WORLD_EVENT, executive.inputs.on_world_event)
         bus.subscribe(m.ROBOT_FEEDBACK, executive.inputs.on_feedback)
+        bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
 
         def episode() -> None:

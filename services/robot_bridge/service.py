@@ -117,7 +117,8 @@ class BridgeService:
             status = self.backend.state()
             self.bus.publish(m.ROBOT_STATE, m.RobotState(
                 base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
-                moving=status.moving, command_id=status.command_id))
+                moving=status.moving, command_id=status.command_id,
+                last_feedback=getattr(self, "_last_feedback", None)))
             truth = getattr(self.backend, "truth", None)
             if truth is not None:
                 robot, bodies = truth()
@@ -159,8 +160,8 @@ class BridgeService:
                               running_command_id=self.backend.command_id, held=status.held)
 
     def _feedback(self, command_id: str, status: str, reason: str = "") -> None:
-        self.bus.publish(m.ROBOT_FEEDBACK,
-                         m.RobotFeedback(command_id=command_id, status=status, reason=reason))
+        self._last_feedback = self.bus.publish(
+            m.ROBOT_FEEDBACK, m.RobotFeedback(command_id=command_id, status=status, reason=reason))
 
     def _publish_outcomes(self) -> None:
         for outcome in self.backend.outcomes():

@@ -1,7 +1,7 @@
-"""Services killed with SIGKILL in the middle of demo 1 and started again (`tamp up --restart N`).
+"""Services and the router killed with SIGKILL in the middle of demo 1 and started again (`tamp up --restart N`).
 
-The robot stops while the planner is gone (the bridge's watchdog), the episode continues, re-planned
-from the current state, and reaches the goal.
+The robot stops while the planner is gone or unreachable (the bridge's watchdog), the clients reconnect,
+the episode continues, re-planned from the current state, and reaches the goal.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def run_and_kill(service: str, log: Path) -> tuple[int, str]:
     return proc.wait(), "".join(lines)
 
 
-@pytest.mark.parametrize("service", ["motion", "planner", "mocap"])
+@pytest.mark.parametrize("service", ["motion", "planner", "mocap", "router"])
 def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None:
     log = tmp_path / "L.mcap"
     code, out = run_and_kill(service, log)
