@@ -126,7 +126,7 @@ def tcp_reachable(where: str, host: str, port: int) -> bool:
 @pytest.mark.parametrize("secure", [False, True], ids=["tcp", "secure"])
 def test_demo1_goal_across_three_namespaces(namespaces: None, tmp_path: Path, secure: bool) -> None:
     """secure: the router listens on TLS with usrpwd and the ACL; each client has only its own file."""
-    from mcap.reader import make_reader
+    from services.recorder.logfile import read_messages
 
     log = tmp_path / "netns.mcap"
     opts = argparse.Namespace(speed=0.0, event=[], feasibility="paper", seed=0)
@@ -162,8 +162,8 @@ def test_demo1_goal_across_three_namespaces(namespaces: None, tmp_path: Path, se
     finally:
         procs.stop_all()
     # The recorder (namespace E) logged the planner's commands (namespace P): they crossed the router.
-    with open(log, "rb") as f:
-        topics = [channel.topic for _, channel, _ in make_reader(f).iter_messages()]
+    # read tolerantly: on a loaded machine the recorder may be stopped before it finishes the file
+    topics = [msg.topic for msg in read_messages(log)]
     assert "tamp/robot/command" in topics
     assert "tamp/motion/reply" in topics
     assert topics.count("tamp/episode/status") >= 1

@@ -6,6 +6,7 @@ what the MCAP log shows (issues: foundation, TAMP loop, mocap, bridge).
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import threading
@@ -74,7 +75,7 @@ def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
     out, _ = proc.communicate(timeout=EPISODE_TIMEOUT_S)
     assert probe is not None, out
     probe.close()
-    pids = [int(line.rsplit("pid ", 1)[1].rstrip(")")) for line in out.splitlines() if "(pid " in line]
+    pids = [int(pid) for name, pid in re.findall(r"tamp up: (\w+) up \(pid (\d+)\)", out) if name != "router"]
     from tests.integration.episode import run_up as _  # noqa: F401  (same decoding as run_up)
     episode = Episode(proc.returncode, out, log)
     from services.recorder.logfile import read_messages

@@ -54,8 +54,8 @@ SUBSCRIBED: dict[str, set[str]] = {
     "bridge": {m.ROBOT_COMMAND.key},
     "motion": {m.MOTION_REQUEST.key, m.SIM_CLOCK.key},
     "mocap": {m.SIM_TRUTH.key, m.ROBOT_STATE.key, m.SCENE.key, m.SIM_CLOCK.key},
-    "planner": {m.WORLD_STATE.key, m.WORLD_EVENT.key, m.ROBOT_FEEDBACK.key, m.MOTION_REPLY.key,
-                m.SIM_CLOCK.key},
+    "planner": {m.WORLD_STATE.key, m.WORLD_EVENT.key, m.ROBOT_FEEDBACK.key, m.ROBOT_STATE.key,
+                m.MOTION_REPLY.key, m.SIM_CLOCK.key},
 }
 """What each service subscribes to (read from its service module), hence where it must count drops."""
 
