@@ -59,17 +59,19 @@ def run_up(scene: str, log: Path, *extra: str, port: int | None = None) -> Episo
     argv = [sys.executable, "-m", "services.cli", "up", str(REPO / "scenes" / f"{scene}.json"), "--speed", "0",
             "--log", str(log), "--listen", f"tcp/127.0.0.1:{port}", *extra]
     proc = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=EPISODE_TIMEOUT_S)
-    episode = Episode(proc.returncode, proc.stdout + proc.stderr, log)
+    return read_episode(proc.returncode, proc.stdout + proc.stderr, log)
+
+
+def read_episode(code: int, out: str, log: Path) -> Episode:
+    """An Episode with its log decoded by topic (JSON messages typed, protobuf ones as bytes)."""
+    episode = Episode(code, out, log)
     if log.exists():
         for msg in read_messages(log):
             episode.keys.add((msg.topic, msg.sender, msg.seq))
             topic = m.topic_for_key(msg.topic)
-            if topic is not None and msg.message_encoding == "json":
-                episode.by_topic[msg.topic].append(m.decode(msg.data, topic.type))
-                episode.stamps[msg.topic].append(msg.publish_time_ns)
-            else:
-                episode.by_topic[msg.topic].append(msg.data)
-                episode.stamps[msg.topic].append(msg.publish_time_ns)
+            decoded = m.decode(msg.data, topic.type) if topic and msg.message_encoding == "json" else msg.data
+            episode.by_topic[msg.topic].append(decoded)
+            episode.stamps[msg.topic].append(msg.publish_time_ns)
     return episode
 
 

@@ -20,7 +20,15 @@ import zenoh
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import parse_attachment
-from tests.integration.episode import EPISODE_TIMEOUT_S, REPO, Episode, free_port, rate_hz, run_up
+from tests.integration.episode import (
+    EPISODE_TIMEOUT_S,
+    REPO,
+    Episode,
+    free_port,
+    rate_hz,
+    read_episode,
+    run_up,
+)
 
 DEMO1_PLAN = [
     "gofromto idle loc1 ladle loc1",
@@ -76,16 +84,7 @@ def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
     assert probe is not None, out
     probe.close()
     pids = [int(pid) for name, pid in re.findall(r"tamp up: (\w+) up \(pid (\d+)\)", out) if name != "router"]
-    from tests.integration.episode import run_up as _  # noqa: F401  (same decoding as run_up)
-    episode = Episode(proc.returncode, out, log)
-    from services.recorder.logfile import read_messages
-
-    for msg in read_messages(log):
-        episode.keys.add((msg.topic, msg.sender, msg.seq))
-        topic = m.topic_for_key(msg.topic)
-        episode.stamps[msg.topic].append(msg.publish_time_ns)
-        episode.by_topic[msg.topic].append(
-            m.decode(msg.data, topic.type) if topic is not None and msg.message_encoding == "json" else msg.data)
+    episode = read_episode(proc.returncode, out, log)
     return episode, probe, pids
 
 
