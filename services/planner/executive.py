@@ -61,6 +61,8 @@ class Timeouts:
     motion_resend_s: float = 5.0
     step_s: float = 600.0
     effect_s: float = 5.0
+    catch_up_s: float = 60.0
+    """How long mocap may lag behind the bridge (at --speed 0 a drive is a burst of 240 Hz frames)."""
 
 
 class EpisodeEnd(Exception):
@@ -279,9 +281,10 @@ class Executive:
         self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
         done_ns = self._await_feedback(command_id, index, step)
         # The world as mocap saw it once the step had ended; the effect must show in it.
-        observed = self.inputs.wait_world(self.t.effect_s, lambda w: w.header.stamp_ns >= done_ns)
+        observed = self.inputs.wait_world(self.t.catch_up_s, lambda w: w.header.stamp_ns >= done_ns)
         if observed is None:
-            raise EpisodeEnd("failed", f"mocap showed no world state after {step!r} within {self.t.effect_s:.0f} s")
+            raise EpisodeEnd("failed",
+                             f"mocap showed no world state after {step!r} within {self.t.catch_up_s:.0f} s")
         why = expected_after(step, observed)
         if why:
             observed = self.inputs.wait_world(self.t.effect_s, lambda w: not expected_after(step, w))
