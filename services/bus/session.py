@@ -127,7 +127,7 @@ class Bus:
 
     def log(self, level: str, text: str) -> None:
         """Log a line locally and on tamp/log/<service>."""
-        getattr(log, level if level != "warning" else "warning", log.info)(text)
+        getattr(log, level, log.info)(text)
         try:
             self.publish(m.LOG, m.LogRecord(level=level, text=text), key=m.log_key(self.service))
         except zenoh.ZError:
