@@ -32,7 +32,7 @@ from services.planner.feasibility import plan_feasible
 from services.planner.plan_message import plan_message
 from services.planner.planner import Planner
 from services.planner.steps import command_for, expected_after, step_objects
-from services.planner.symbolic_state import SymbolicState, goal_holds, state_from_world
+from services.planner.symbolic_state import SymbolicState, goal_holds, goal_literals, state_from_world
 from services.scene.load import scene_to_dict
 from services.scene.model import Scene
 
@@ -318,8 +318,6 @@ class Executive:
     # -- watching the world -----------------------------------------------------
 
     def _goal_objects(self) -> list[str]:
-        from services.planner.symbolic_state import goal_literals
-
         return [a for lit in goal_literals(self.scene) for a in lit.args]
 
     def _relevant_event(self, index: int) -> m.WorldEvent | None:

@@ -29,16 +29,7 @@ from tests.integration.episode import (
     read_episode,
     run_up,
 )
-
-DEMO1_PLAN = [
-    "gofromto idle loc1 ladle loc1",
-    "grip ladle loc1",
-    "move ladle loc1 pot loc1",
-    "do_liquid ladle loc1 pot loc1",
-    "move ladle loc1 bowl loc1",
-    "cease_liquid ladle loc1 bowl loc1",
-    "ungrip ladle",
-]
+from tests.paper import DEMO1_PLAN
 
 
 class Probe:

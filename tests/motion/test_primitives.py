@@ -18,17 +18,9 @@ from services.motion.world_model import clear_cache
 from services.scene.load import load_scene, scene_to_dict
 from tests.motion.checker import check_reply
 from tests.motion.worlds import box, ladle, request, world
+from tests.paper import DEMO1_PLAN
 
 DEMO1 = Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json"
-DEMO1_PLAN = [
-    "gofromto idle loc1 ladle loc1",
-    "grip ladle loc1",
-    "move ladle loc1 pot loc1",
-    "do_liquid ladle loc1 pot loc1",
-    "move ladle loc1 bowl loc1",
-    "cease_liquid ladle loc1 bowl loc1",
-    "ungrip ladle",
-]
 
 
 def _pose_of(w: m.MotionWorld, name: str, scene) -> tuple[np.ndarray, np.ndarray]:

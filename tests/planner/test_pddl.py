@@ -14,16 +14,7 @@ from services.planner.pddl import domain_pddl, problem_facts, problem_pddl
 from services.planner.planner import plan_from_state
 from services.planner.solver import solve
 from services.planner.symbolic_state import SymbolicState, goal_holds, initial_state
-
-DEMO1_PLAN = [
-    "gofromto idle loc1 ladle loc1",
-    "grip ladle loc1",
-    "move ladle loc1 pot loc1",
-    "do_liquid ladle loc1 pot loc1",
-    "move ladle loc1 bowl loc1",
-    "cease_liquid ladle loc1 bowl loc1",
-    "ungrip ladle",
-]
+from tests.paper import DEMO1_PLAN
 
 ALL = [
     "soup_demo1",
