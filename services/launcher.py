@@ -145,17 +145,25 @@ def _default_log(scene_name: str) -> Path:
     return Path("logs") / f"{stamp}-{scene_name}.mcap"
 
 
+def bridge_state_path(log_path: Path) -> Path:
+    """Where the simulated bridge of an episode logged to ``log_path`` checkpoints its world."""
+    return log_path.parent / f"{log_path.stem}.services" / "bridge.state.json"
+
+
 def service_argvs(args: argparse.Namespace, scene_path: str, scene_name: str, log_path: Path,
                   endpoint: str) -> dict[str, list[str]]:
     """The command line of every service of an episode."""
     connect = ["--connect", endpoint]
     speed = ["--speed", str(args.speed)]
+    # the simulated world survives a bridge restart (--restart) through this checkpoint
+    state = ["--state", str(bridge_state_path(log_path))]
     events = [item for ev in args.event for item in ("--event", ev)]
     return {
         "recorder": _tamp("record", "-o", str(log_path), "--scene-name", scene_name, *connect),
         "mocap": _tamp("mocap", "--source", "sim", "--scene", scene_path, *connect),
         "motion": _tamp("motion", *connect),
-        "bridge": _tamp("bridge", "--backend", "sim", "--scene", scene_path, *speed, *events, *connect),
+        "bridge": _tamp("bridge", "--backend", "sim", "--scene", scene_path, *speed, *events, *state,
+                        *connect),
         "planner": _tamp("planner", "--scene", scene_path, "--feasibility", args.feasibility, "--seed", str(args.seed),
                          *connect),
     }
@@ -199,6 +207,7 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     proc_log_dir = log_path.parent / f"{log_path.stem}.services"
     proc_log_dir.mkdir(parents=True, exist_ok=True)
+    bridge_state_path(log_path).unlink(missing_ok=True)  # a new episode starts the scene afresh
 
     router = Child("router", _tamp("router", "--listen", endpoint,
                                    *(["--config", str(profile.router_config)] if profile else [])))

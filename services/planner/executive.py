@@ -88,7 +88,22 @@ class Inputs:
     feedback: queue.Queue[m.RobotFeedback] = field(default_factory=queue.Queue)
     replies: dict[str, m.MotionReply] = field(default_factory=dict)
     replies_cond: threading.Condition = field(default_factory=threading.Condition)
+    bridge_cond: threading.Condition = field(default_factory=threading.Condition)
+    bridge_alive: bool = False
+    bridge_losses: int = 0
+    """How often the bridge's liveliness token went away: a command sent before is lost with it."""
     _repeated: tuple[str, str] | None = None
+
+    def on_bridge_liveliness(self, alive: bool) -> None:
+        with self.bridge_cond:
+            if self.bridge_alive and not alive:
+                self.bridge_losses += 1
+            self.bridge_alive = alive
+            self.bridge_cond.notify_all()
+
+    def wait_bridge(self, timeout_s: float) -> bool:
+        with self.bridge_cond:
+            return self.bridge_cond.wait_for(lambda: self.bridge_alive, timeout_s)
 
     def on_world_state(self, msg: m.WorldState) -> None:
         with self.world_cond:
@@ -278,8 +293,9 @@ class Executive:
         if not reply.feasible:
             raise Replan(f"motion infeasible for {step!r} from the current state: {reply.stage} {reply.reason}")
         command_id = f"{self.episode_id}/p{self.plan_id}/s{index}"
+        losses = self.inputs.bridge_losses
         self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
-        done_ns = self._await_feedback(command_id, index, step)
+        done_ns = self._await_feedback(command_id, index, step, losses)
         # The world as mocap saw it once the step had ended; the effect must show in it.
         observed = self.inputs.wait_world(self.t.catch_up_s, lambda w: w.header.stamp_ns >= done_ns)
         if observed is None:
@@ -291,12 +307,19 @@ class Executive:
             if observed is None:
                 raise Replan(f"effect of {step!r} not observed: {why}")
 
-    def _await_feedback(self, command_id: str, index: int, step: str) -> int:
-        """Wait for the command's outcome; returns the time base stamp of its success."""
+    def _await_feedback(self, command_id: str, index: int, step: str, bridge_losses: int = 0) -> int:
+        """Wait for the command's outcome; returns the time base stamp of its success.
+
+        If the bridge went away meanwhile (it was killed, or the network between us broke)
+        the command may be lost with it: once the bridge is back the robot is stopped and
+        the rest is replanned from wherever the world now is.
+        """
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():
                 raise EpisodeEnd("failed", "planner stopped")
+            if self.inputs.bridge_losses != bridge_losses:
+                self._bridge_lost(step)
             try:
                 fb = self.inputs.feedback.get(timeout=0.05)
             except queue.Empty:
@@ -314,6 +337,14 @@ class Executive:
             if fb.status in ("refused", "failed", "stopped"):
                 raise Replan(f"step {step!r} {fb.status}: {fb.reason}")
         raise EpisodeEnd("failed", f"no result for {step!r} within {self.t.step_s:.0f} s")
+
+    def _bridge_lost(self, step: str) -> None:
+        """The bridge vanished during ``step``: wait for it to come back, stop the robot, replan."""
+        if not self.inputs.wait_bridge(self.t.services_s):
+            raise EpisodeEnd("failed", f"the bridge went away during {step!r} and was not back within "
+                             f"{self.t.services_s:.0f} s")
+        self._stop_robot()
+        raise Replan(f"bridge lost during {step!r}; it is back")
 
     # -- watching the world -----------------------------------------------------
 

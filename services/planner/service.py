@@ -14,6 +14,8 @@ import sys
 import threading
 from typing import Any
 
+import zenoh
+
 from services.bus import messages as m
 from services.bus.config import add_bus_arguments
 from services.bus.service import run_service
@@ -32,6 +34,7 @@ def run_planner(args: argparse.Namespace) -> int:
         return 2
     planner = Planner()  # warm: translator imported, search binary located, before any request
     outcome: dict[str, Any] = {}
+    holder: dict[str, Any] = {}  # keeps the liveliness subscriber declared
 
     def setup(bus: Any, stop: threading.Event) -> None:
         executive = Executive(bus, scene, mode=args.feasibility, seed=args.seed, planner=planner,
@@ -41,6 +44,12 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_FEEDBACK, executive.inputs.on_feedback)
         bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
+
+        def on_bridge(sample: zenoh.Sample) -> None:
+            executive.inputs.on_bridge_liveliness(sample.kind == zenoh.SampleKind.PUT)
+
+        holder["bridge_watch"] = bus.session.liveliness().declare_subscriber(
+            m.health_key("bridge"), on_bridge, history=True)
 
         def episode() -> None:
             executive.status("waiting", reason="waiting for " + ", ".join(sorted(REQUIRED_SERVICES)))

@@ -25,6 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "grip_fail:OBJ (repeatable)")
     parser.add_argument("--faults", metavar="FILE",
                         help="JSON file of simulated failure modes (overrides the scene's sim section)")
+    parser.add_argument("--state", metavar="FILE",
+                        help="checkpoint the simulated world to FILE and, if FILE exists, continue from it: "
+                             "a bridge restarted on the same file carries on the same world (sim only)")
     add_bus_arguments(parser)
 
     def run(args: argparse.Namespace) -> int:

@@ -5,6 +5,8 @@ loop owns simulated time (a ManualClock the Bus stamps every message with) and
 publishes tamp/sim/clock, tamp/robot/state and tamp/sim/truth every tick; feedback goes
 to tamp/robot/feedback as commands are accepted, refused and end. A watchdog stops the
 robot when the service that sent the running command loses its liveliness token.
+With ``--state FILE`` the simulated world is checkpointed to FILE (see checkpoint.py)
+and a bridge started again on the same file continues that world.
 
 On the real robot there is no simulated time: the bridge publishes the host clock on
 tamp/sim/clock (speed 1), so the services that follow that clock share one time base
@@ -37,6 +39,9 @@ from services.scene.model import Scene, SimFaults
 SERVICE = "bridge"
 SHUTDOWN_LINGER_S = 0.3
 """How long the bus stays open after a stop so the last feedback ("stopped") goes out."""
+CHECKPOINT_PERIOD_S = 0.05
+"""Wall time between checkpoints while the world moves; discrete changes (a grip, an effect,
+an event, a command's start or end) are saved at once."""
 
 
 class BridgeService:
@@ -44,7 +49,7 @@ class BridgeService:
 
     def __init__(self, bus: Any, backend: RobotBackend, *, clock: ManualClock | None,
                  events: list[ScheduledEvent] | None = None, speed: float = 1.0,
-                 faults: SimFaults | None = None) -> None:
+                 faults: SimFaults | None = None, checkpoint_path: Path | None = None) -> None:
         self.bus = bus
         self.backend = backend
         self.clock = clock
@@ -53,6 +58,9 @@ class BridgeService:
         self.faults = faults
         self._lock = threading.RLock()
         self._senders: dict[str, str] = {}
+        self.checkpoint_path = checkpoint_path
+        self._saved_at = float("-inf")
+        self._changed = True
 
     def now_ns(self) -> int:
         return self.clock.now_ns() if self.clock is not None else self.bus.clock.now_ns()
@@ -70,7 +78,9 @@ class BridgeService:
             self._feedback(cmd.command_id, "accepted")
             self._senders[cmd.command_id] = cmd.header.sender
             self.backend.execute(cmd)
+            self._changed = True
             self._publish_outcomes()
+            self._checkpoint()
 
     def on_service_lost(self, service: str) -> None:
         """Watchdog: the commander of the running command died, so stop the robot now."""
@@ -112,6 +122,7 @@ class BridgeService:
             for event in due(self.events, now_ns):
                 if apply_event is not None:
                     self.bus.log("info", apply_event(event))
+                    self._changed = True
             self.backend.step(dt_s)
             self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
             status = self.backend.state()
@@ -124,6 +135,52 @@ class BridgeService:
                 robot, bodies = truth()
                 self.bus.publish(m.SIM_TRUTH, m.SimTruth(robot=robot, bodies=bodies))
             self._publish_outcomes()
+            self._checkpoint()
+
+    # -- surviving a restart ----------------------------------------------------------
+
+    def resume(self, saved: Any) -> None:
+        """Continue a checkpointed world (a SimCheckpoint) in a new process: robot at rest.
+
+        Time goes on from the checkpoint by the wall time the bridge was away (at real
+        time for --speed 0, whose idle robot runs at real time), so the time base never
+        goes backwards for the services following it. Events up to the checkpoint have
+        happened already; the command that was running is reported stopped, since nothing
+        executes it any more.
+        """
+        from services.robot_bridge import checkpoint
+
+        with self._lock:
+            checkpoint.restore(self.backend, saved)
+            away_s = max(0.0, (time.time_ns() - saved.wall_time_ns) / 1e9)
+            if self.clock is not None:
+                self.clock.ns = saved.sim_time_ns + round(away_s * (self.speed or 1.0) * 1e9)
+            self.events = [e for e in self.events if e.at_ns > saved.sim_time_ns]
+            self.bus.log("warning", f"resumed the simulated world of {saved.scene_name} from "
+                         f"{self.checkpoint_path} at {saved.sim_time_ns / 1e9:.2f} s (away {away_s:.1f} s)")
+            if saved.running_command_id:
+                self._feedback(saved.running_command_id, "stopped",
+                               "bridge restarted: the command was interrupted and the robot stopped")
+            self._changed = True
+            self._checkpoint()
+
+    def _checkpoint(self) -> None:
+        """Save the world if it changed discretely, or if it moves and the period has passed."""
+        if self.checkpoint_path is None:
+            return
+        now = time.monotonic()
+        if not self._changed and not (self.backend.busy and now - self._saved_at >= CHECKPOINT_PERIOD_S):
+            return
+        from services.robot_bridge import checkpoint
+
+        try:
+            checkpoint.save(self.checkpoint_path, checkpoint.capture(self.backend, self.now_ns(), time.time_ns()))
+        except OSError as exc:
+            self.bus.log("error", f"cannot write the checkpoint {self.checkpoint_path}: {exc.strerror or exc}")
+            self.checkpoint_path = None  # one error, not one per tick; the world goes on unsaved
+            return
+        self._saved_at = now
+        self._changed = False
 
     def run(self, stop: threading.Event, rate_hz: float) -> None:
         """Tick at rate_hz of the time base until stopped, paced against the wall clock."""
@@ -165,6 +222,7 @@ class BridgeService:
 
     def _publish_outcomes(self) -> None:
         for outcome in self.backend.outcomes():
+            self._changed = True
             self._senders.pop(outcome.command_id, None)
             self._feedback(outcome.command_id, outcome.status, outcome.reason)
             level = "info" if outcome.status == "succeeded" else "warning"
@@ -215,13 +273,28 @@ def prepare(args: argparse.Namespace) -> tuple[Scene | None, SimFaults | None, l
         except EventError as exc:
             raise BridgeSetupError(str(exc)) from None
     faults = load_faults(args.faults) if args.faults else None
+    if getattr(args, "state", None) and (args.backend != "sim" or scene is None):
+        raise BridgeSetupError("--state needs --backend sim and --scene (it saves the simulated world of a scene)")
     return scene, faults, events
+
+
+def load_checkpoint(args: argparse.Namespace, scene: Scene | None) -> Any:
+    """The checkpoint to resume from (None: start the scene afresh), or BridgeSetupError."""
+    if not getattr(args, "state", None) or scene is None:
+        return None
+    from services.robot_bridge.checkpoint import CheckpointError, load
+
+    try:
+        return load(Path(args.state), scene)
+    except CheckpointError as exc:
+        raise BridgeSetupError(str(exc)) from None
 
 
 def run_bridge(args: argparse.Namespace) -> int:
     """`tamp bridge`: exit 2 on bad flags or files, 1 if the backend cannot start, else run until stopped."""
     try:
         scene, faults, events = prepare(args)
+        saved = load_checkpoint(args, scene)
     except BridgeSetupError as exc:
         print(f"tamp bridge: {exc}", file=sys.stderr)
         return 2
@@ -236,7 +309,10 @@ def run_bridge(args: argparse.Namespace) -> int:
     holder: dict[str, Any] = {}
 
     def setup(bus: Any, stop: threading.Event) -> None:
-        service = BridgeService(bus, backend, clock=clock, events=events, speed=args.speed, faults=faults)
+        service = BridgeService(bus, backend, clock=clock, events=events, speed=args.speed, faults=faults,
+                                checkpoint_path=Path(args.state) if getattr(args, "state", None) else None)
+        if saved is not None:
+            service.resume(saved)
         bus.subscribe(m.ROBOT_COMMAND, service.on_command)
         if scene is None and backend.simulated:
             bus.subscribe(m.SCENE, service.on_scene)

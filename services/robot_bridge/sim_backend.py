@@ -54,7 +54,7 @@ class SimStretch:
         self._job: Job | None = None
         self._command: m.RobotCommand | None = None
         self._outcomes: list[Outcome] = []
-        self._grip_fails: set[str] = set()
+        self.grip_fails: set[str] = set()
 
     # -- the backend interface -------------------------------------------------
 
@@ -164,7 +164,7 @@ class SimStretch:
             body.has.clear()
             text += f" (lost {', '.join(lost) or 'nothing'})"
         elif event.kind == "grip_fail":
-            self._grip_fails.add(event.object)
+            self.grip_fails.add(event.object)
         return text
 
     # -- command execution -------------------------------------------------------
@@ -228,8 +228,8 @@ class SimStretch:
         world, name = self.world, cmd.object
         if world is None or not world.present(name):
             return f"grip {name}: it is no longer there"
-        if name in self._grip_fails:
-            self._grip_fails.discard(name)
+        if name in self.grip_fails:
+            self.grip_fails.discard(name)
             return f"grip {name}: the object slipped out of the gripper (injected grip_fail)"
         loc = cmd.grasp_loc or 1
         gripper = self.gripper_frame().t

@@ -45,7 +45,7 @@ def run_and_kill(service: str, log: Path) -> tuple[int, str]:
     return proc.wait(), "".join(lines)
 
 
-@pytest.mark.parametrize("service", ["motion", "planner", "mocap", "router"])
+@pytest.mark.parametrize("service", ["motion", "planner", "mocap", "router", "bridge"])
 def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None:
     log = tmp_path / "L.mcap"
     code, out = run_and_kill(service, log)
@@ -57,6 +57,15 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
         assert watchdog, "the robot was stopped while the planner was gone"
         plans = [m.decode(x.data, m.PlanMsg) for x in read_messages(log) if x.topic == m.PLAN.key]
         assert plans[-1].steps[0].startswith("move ladle"), "re-planned from the current state: ladle in hand"
+    if service == "bridge":
+        # the simulated world survived its simulator: the restarted bridge still holds the ladle
+        states = [m.decode(x.data, m.RobotState) for x in read_messages(log) if x.topic == m.ROBOT_STATE.key]
+        restarted = [i for i in range(1, len(states)) if states[i].header.seq < states[i - 1].header.seq]
+        assert restarted, "the bridge's sequence restarted"
+        assert states[restarted[0]].held == "ladle"
+        plans = [m.decode(x.data, m.PlanMsg) for x in read_messages(log) if x.topic == m.PLAN.key]
+        assert len(plans) >= 2 and plans[-1].steps[0].startswith("move ladle"), [p.steps for p in plans]
+        assert "bridge" in plans[-1].cause, plans[-1].cause
 
 
 def test_killed_recorder_loses_only_its_own_window(tmp_path: Path) -> None:

@@ -1,0 +1,56 @@
+"""The executive when the bridge goes away mid-step: the command is lost with it, so stop and replan."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import pytest
+
+from services.bus import messages as m
+from services.planner.executive import EpisodeEnd, Executive, Replan, Timeouts
+from services.scene.load import load_scene
+from tests.fakebus import FakeBus
+
+SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
+STEP = "move idle ladle loc1"
+
+
+def executive(services_s: float = 5.0) -> tuple[Executive, FakeBus]:
+    bus = FakeBus("planner")
+    ex = Executive(bus, SCENE, timeouts=Timeouts(services_s=services_s, step_s=10.0))
+    ex.plan = [STEP]
+    ex.inputs.on_bridge_liveliness(True)
+    return ex, bus
+
+
+def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
+    ex, bus = executive()
+    losses = ex.inputs.bridge_losses
+
+    def restart() -> None:
+        ex.inputs.on_bridge_liveliness(False)
+        threading.Timer(0.2, ex.inputs.on_bridge_liveliness, args=(True,)).start()
+
+    threading.Timer(0.1, restart).start()
+    with pytest.raises(Replan, match="bridge lost during 'move idle ladle loc1'"):
+        ex._await_feedback("c1", 0, STEP, losses)
+    assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"], "stopped once the bridge is back"
+
+
+def test_a_bridge_that_does_not_come_back_ends_the_episode() -> None:
+    ex, bus = executive(services_s=0.3)
+    losses = ex.inputs.bridge_losses
+    threading.Timer(0.1, ex.inputs.on_bridge_liveliness, args=(False,)).start()
+    with pytest.raises(EpisodeEnd, match="went away during") as ended:
+        ex._await_feedback("c1", 0, STEP, losses)
+    assert ended.value.state == "failed"
+
+
+def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
+    ex, bus = executive()
+    fb = m.RobotFeedback(command_id="c1", status="succeeded")
+    fb.header = m.Header(sender="bridge", seq=3, stamp_ns=42)
+    threading.Timer(0.1, ex.inputs.on_feedback, args=(fb,)).start()
+    assert ex._await_feedback("c1", 0, STEP, ex.inputs.bridge_losses) == 42
+    assert bus.of(m.ROBOT_COMMAND) == []
