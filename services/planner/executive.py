@@ -385,7 +385,8 @@ class Executive:
         now = {o.name: o.pose.position for o in world.objects}
         # objects this plan has picked up by now move because of it
         done = self.plan[: index + 1] if during else self.plan[:index]
-        handled = {s.split()[1] for s in done if s.startswith("grip ")} | {world.held}
+        # (a plan made with the tool in hand has no grip of it, but its ungrip drops it all the same)
+        handled = {s.split()[1] for s in done if s.split()[0] in ("grip", "ungrip")} | {world.held}
         for name in sorted(set().union(*(step_objects(s) for s in self.plan[index:]))):
             if name in handled or name not in self._planned_at:
                 continue

@@ -1,4 +1,5 @@
-"""The executive when the bridge goes away mid-step: the command is lost with it, so stop and replan."""
+"""What the executive watches during a step: the bridge going away (the command is lost with it, so stop
+and replan) and objects that moved (only those the plan did not move itself)."""
 
 from __future__ import annotations
 
@@ -54,3 +55,24 @@ def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
     threading.Timer(0.1, ex.inputs.on_feedback, args=(fb,)).start()
     assert ex._await_feedback("c1", 0, STEP, ex.inputs.bridge_losses) == 42
     assert bus.of(m.ROBOT_COMMAND) == []
+
+
+def world_with_ladle_at(z: float, held: str | None) -> m.WorldState:
+    objects = [m.ObjectState(name=o.name, pose=m.Pose(position=(o.pose.position[0], o.pose.position[1],
+                                                                 z if o.name == "ladle" else o.pose.position[2])))
+               for o in SCENE.objects]
+    world = m.WorldState(revision=1, robot=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState(), objects=objects,
+                         facts=[], held=held)
+    world.header = m.Header(sender="mocap", seq=1, stamp_ns=1)
+    return world
+
+
+def test_the_tool_the_plan_releases_may_fall_but_a_tool_moved_by_someone_else_replans() -> None:
+    """A plan made with the ladle already in hand (after a restart) has no grip step, only its ungrip."""
+    ex, _ = executive()
+    ex.plan = ["move ladle loc1 bowl loc1", "ungrip ladle"]
+    ex._planned_at = {o.name: o.pose.position for o in world_with_ladle_at(1.0, "ladle").objects}
+    ex.inputs.on_world_state(world_with_ladle_at(0.6, None))  # released: it dropped 0.4 m
+    ex._check_events(1, during=True)
+    with pytest.raises(Replan, match="moved ladle 0.400 m"):
+        ex._check_events(0, during=True)  # before its ungrip, nobody of ours let go of it
