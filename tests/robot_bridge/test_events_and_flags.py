@@ -61,6 +61,8 @@ def scene_file(tmp_path):
     (["--speed", "-1"], "--speed -1.0: must be >= 0"),
     (["--rate", "0"], "--rate 0.0: must be > 0"),
     (["--faults", "{bad_faults}", "--scene", "{scene}"], "--faults"),
+    (["--state", "{bad_faults}"], "--state needs --backend sim and --scene"),
+    (["--state", "{bad_faults}", "--scene", "{scene}"], "faults.json: not a bridge checkpoint"),
 ])
 def test_bad_flags_and_files_exit_2_with_one_line(args, message, scene_file, tmp_path, capsys):
     bad = tmp_path / "bad.json"
