@@ -16,7 +16,7 @@ that the same inputs give the same outputs.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 
@@ -27,12 +27,17 @@ Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]  # x, y, z, w
 
 
+NonNegativeInt64 = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+"""Counters and time stamps: a negative or huge value from a bad publisher is refused at decode,
+so one message cannot poison a sequence count or every follower's clock."""
+
+
 class Header(msgspec.Struct, frozen=True):
     """sender: service name; seq: per-publisher counter from 0; stamp_ns: time base ns."""
 
     sender: str
-    seq: int
-    stamp_ns: int
+    seq: NonNegativeInt64
+    stamp_ns: NonNegativeInt64
     version: int = SCHEMA_VERSION
 
 
@@ -307,7 +312,7 @@ class RobotState(Message):
 class SimClock(Message):
     """The simulated clock: sim_time_ns and the speed factor it runs at (0: fast as possible)."""
 
-    sim_time_ns: int
+    sim_time_ns: NonNegativeInt64
     speed: float
 
 

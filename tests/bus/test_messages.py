@@ -50,6 +50,20 @@ def test_other_schema_version_is_refused() -> None:
         m.decode(m.encode(msg), m.RobotFeedback)
 
 
+@pytest.mark.parametrize(("path", "value"), [
+    (("header", "seq"), -1), (("header", "stamp_ns"), -5), (("header", "stamp_ns"), 2**63),
+    (("sim_time_ns",), 10**30), (("sim_time_ns",), -1)])
+def test_counters_and_stamps_outside_int64_are_refused_where_they_are(path: tuple[str, ...], value: int) -> None:
+    """One bad clock message must not push every follower's clock to the year 10^13."""
+    wire = msgspec.to_builtins(example(m.SimClock))
+    target = wire
+    for part in path[:-1]:
+        target = target[part]
+    target[path[-1]] = value
+    with pytest.raises(msgspec.ValidationError, match=r"\$\." + r"\.".join(path)):
+        m.decode(msgspec.json.encode(wire), m.SimClock)
+
+
 @pytest.mark.parametrize(("key", "expected"), [
     ("tamp/robot/state", m.ROBOT_STATE),
     ("tamp/log/planner", m.LOG),

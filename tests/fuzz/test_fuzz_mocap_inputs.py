@@ -2,7 +2,7 @@
 
 The Bus hands decoded messages to these handlers; a handler that raises is counted as a drop
 and the message is lost, so the simulated mocap and the world-state pipeline must take any
-well-typed value JSON can carry (huge, negative, non-increasing stamps; poses far away or
+well-typed value the bus decodes (stamps anywhere in 0..2^63-1, non-increasing; poses far away or
 degenerate; unknown and repeated body names; held objects that do not exist).
 """
 
@@ -27,7 +27,8 @@ MS = 1_000_000
 
 json_float = st.one_of(st.floats(-5.0, 5.0, allow_nan=False), st.floats(allow_nan=False, allow_infinity=False))
 """What a JSON float can be: finite (NaN and inf never arrive over the bus)."""
-stamps = st.one_of(st.integers(0, 10**10), st.integers(-(2**63), 2**70))
+stamps = st.one_of(st.integers(0, 10**10), st.integers(0, 2**63 - 1))
+"""The bus refuses stamps outside 0..2^63-1 at decode (tests/bus checks that)."""
 poses = st.builds(m.Pose, position=st.tuples(json_float, json_float, json_float),
                   orientation=st.one_of(st.just((0.0, 0.0, 0.0, 1.0)),
                                         st.tuples(json_float, json_float, json_float, json_float)))
@@ -56,10 +57,9 @@ inputs = st.lists(st.one_of(
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(messages=inputs)
-@example(messages=[  # regression: a stamp past 9999 AD made the viewer poses' protobuf Timestamp raise
+@example(messages=[  # regression: the largest stamp, and a jump to it, through the viewer poses' protobuf
     ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 0, "bridge")),
-    ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 253402300800 * 10**9,
-                       "bridge"))])
+    ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 2**63 - 1, "bridge"))])
 def test_mocap_handlers_take_any_decodable_input(messages):
     bus = FakeBus("mocap")
     pipeline = MocapPipeline(bus, SCENE)
