@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "services.replay.command",    # replay, view
     "services.launcher",          # up, router
     "services.bench",             # bench
+    "services.bus.secure_command",  # secure-profile
 )
 
 

@@ -224,3 +224,29 @@ def test_run_with_profile_throws_away_or_keeps_and_reuses(tmp_path: Path,
     assert run_with_profile(None, "tcp/127.0.0.1:7447", run) == 2
     assert "expected tls/<host>:<port>" in capsys.readouterr().err
     assert len(seen) == 3
+
+
+def test_secure_profile_command_writes_a_deployable_profile_once(tmp_path: Path) -> None:
+    def tamp(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-m", "services.cli", "secure-profile", *args], cwd=REPO,
+                              capture_output=True, text=True, timeout=60)
+
+    target = tmp_path / "site"
+    made = tamp(str(target), "--endpoint", "tls/192.0.2.10:7447", "--name", "workstation")
+    assert made.returncode == 0, made.stderr
+    prof = load_secure_profile(target)
+    assert prof.endpoint == "tls/192.0.2.10:7447"
+    san = subprocess.run(["openssl", "x509", "-in", str(target / "router.pem"), "-noout", "-ext",
+                          "subjectAltName"], capture_output=True, text=True, check=True).stdout
+    assert "IP Address:192.0.2.10" in san and "DNS:workstation" in san
+    planner = json.loads((target / "planner.json5").read_text())
+    assert planner["connect"]["endpoints"] == ["tls/192.0.2.10:7447"]
+    assert "root_ca_certificate_base64" in planner["transport"]["link"]["tls"], "self-contained for another host"
+    assert "tamp record ... --config recorder.json5" in made.stdout
+    passwords = prof.credentials_file.read_text()
+    again = tamp(str(target))
+    assert again.returncode == 2 and "already holds a profile" in again.stderr
+    assert len(again.stderr.strip().splitlines()) == 1
+    assert prof.credentials_file.read_text() == passwords, "an existing profile is never overwritten"
+    plain = tamp(str(tmp_path / "other"), "--endpoint", "tcp/127.0.0.1:7447")
+    assert plain.returncode == 2 and "must be a tls/HOST:PORT endpoint" in plain.stderr
