@@ -41,6 +41,8 @@ log = logging.getLogger(__name__)
 REQUIRED_SERVICES = frozenset({"motion", "bridge", "mocap"})
 MAX_REPLANS = 8
 RELEVANT_EVENTS = ("moved", "removed", "lost", "fact_removed")
+WAKE_BACKLOG = 4
+"""World-change wake-ups queued for a waiting step at most (it re-reads the latest world anyway)."""
 MOVED_REPLAN_M = 0.05
 """An object the rest of the plan uses that is this far from where it was planned with: replan."""
 
@@ -85,7 +87,8 @@ class Inputs:
     world: m.WorldState | None = None
     world_cond: threading.Condition = field(default_factory=threading.Condition)
     events: queue.Queue[m.WorldEvent] = field(default_factory=queue.Queue)
-    feedback: queue.Queue[m.RobotFeedback] = field(default_factory=queue.Queue)
+    feedback: queue.Queue[m.RobotFeedback | None] = field(default_factory=queue.Queue)
+    """Robot feedback, and None when the world changed: a step in progress looks at it at once."""
     replies: dict[str, m.MotionReply] = field(default_factory=dict)
     replies_cond: threading.Condition = field(default_factory=threading.Condition)
     bridge_cond: threading.Condition = field(default_factory=threading.Condition)
@@ -111,9 +114,16 @@ class Inputs:
             if self.world is None or msg.header.stamp_ns >= self.world.header.stamp_ns:
                 self.world = msg
             self.world_cond.notify_all()
+        self._wake()
 
     def on_world_event(self, msg: m.WorldEvent) -> None:
         self.events.put(msg)
+        self._wake()
+
+    def _wake(self) -> None:
+        """Tell a waiting step the world changed (a few pending wake-ups are as good as many)."""
+        if self.feedback.qsize() < WAKE_BACKLOG:
+            self.feedback.put(None)
 
     def on_feedback(self, msg: m.RobotFeedback) -> None:
         self.feedback.put(msg)
@@ -324,6 +334,8 @@ class Executive:
                 fb = self.inputs.feedback.get(timeout=0.05)
             except queue.Empty:
                 waited += 0.05
+                fb = None
+            if fb is None:  # the world changed (or a quiet 50 ms passed): does the rest still hold?
                 try:
                     self._check_events(index, during=True)
                 except Replan as why:
