@@ -26,7 +26,9 @@ RECORDER_METADATA = "tamp.recorder"
 RECORDING_METADATA = "tamp.recording"
 CHUNK_SIZE_BYTES = 256 * 1024
 
-DROP_REASONS = ("malformed", "unknown_key", "no_attachment")
+DROP_REASONS = ("malformed", "unknown_key", "no_attachment", "backlog")
+"""Why a sample is not in the log. backlog: the disk was too slow and the recorder's queue stayed full
+(counted by :class:`services.recorder.recorder.Recording`, not here)."""
 
 
 @dataclass
@@ -84,6 +86,11 @@ class RecorderStats:
     dropped: dict[str, int] = field(default_factory=lambda: dict.fromkeys(DROP_REASONS, 0))
     dropped_keys: dict[str, int] = field(default_factory=dict)
     channels: dict[tuple[str, str], SequenceGaps] = field(default_factory=dict)
+
+    def add_dropped(self, reason: str, key: str, n: int = 1) -> None:
+        """Count ``n`` samples of ``key`` not written, for ``reason`` (one of :data:`DROP_REASONS`)."""
+        self.dropped[reason] += n
+        self.dropped_keys[key] = self.dropped_keys.get(key, 0) + n
 
     @property
     def gaps(self) -> int:
@@ -146,8 +153,7 @@ class EpisodeWriter:
         return self._encodings[key]
 
     def _drop(self, reason: str, key: str) -> str:
-        self.stats.dropped[reason] += 1
-        self.stats.dropped_keys[key] = self.stats.dropped_keys.get(key, 0) + 1
+        self.stats.add_dropped(reason, key)
         return reason
 
     def add_sample(self, key: str, payload: bytes, attachment: bytes | None, receive_ns: int) -> str:

@@ -68,9 +68,9 @@ def tamp(*args: str, **kwargs) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
 
 
-def start_recorder(endpoint: str, out: Path, bus: Bus) -> subprocess.Popen:
-    """`tamp record` as a process; returns once its health token is up (its subscriber is live)."""
-    proc = tamp("record", "-o", str(out), "-e", endpoint)
+def start_recorder(endpoint: str, out: Path, bus: Bus, *extra: str) -> subprocess.Popen:
+    """`tamp record [EXTRA]` as a process; returns once its health token is up (its subscriber is live)."""
+    proc = tamp("record", "-o", str(out), "-e", endpoint, *extra)
     missing = bus.wait_for_services({"recorder"}, timeout_s=20.0)
     if missing:
         proc.kill()
