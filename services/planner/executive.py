@@ -41,6 +41,9 @@ log = logging.getLogger(__name__)
 REQUIRED_SERVICES = frozenset({"motion", "bridge", "mocap"})
 MAX_REPLANS = 8
 RELEVANT_EVENTS = ("moved", "removed", "lost", "fact_removed")
+WATCHED_SERVICES = ("bridge", "motion")
+"""Services a step in progress needs: without the bridge the command is lost, without motion the
+executive cannot re-check a changed world, so the robot must not go on blind."""
 WAKE_BACKLOG = 4
 """World-change wake-ups queued for a waiting step at most (it re-reads the latest world anyway)."""
 MOVED_REPLAN_M = 0.05
@@ -91,22 +94,28 @@ class Inputs:
     """Robot feedback, and None when the world changed: a step in progress looks at it at once."""
     replies: dict[str, m.MotionReply] = field(default_factory=dict)
     replies_cond: threading.Condition = field(default_factory=threading.Condition)
-    bridge_cond: threading.Condition = field(default_factory=threading.Condition)
-    bridge_alive: bool = False
-    bridge_losses: int = 0
-    """How often the bridge's liveliness token went away: a command sent before is lost with it."""
+    alive_cond: threading.Condition = field(default_factory=threading.Condition)
+    alive: dict[str, bool] = field(default_factory=dict)
+    """Liveliness of the services a step depends on (WATCHED_SERVICES), from their health tokens."""
+    losses: dict[str, int] = field(default_factory=dict)
+    """How often each went away: a command in flight is lost with the bridge, the eyes with motion."""
     _repeated: tuple[str, str] | None = None
 
-    def on_bridge_liveliness(self, alive: bool) -> None:
-        with self.bridge_cond:
-            if self.bridge_alive and not alive:
-                self.bridge_losses += 1
-            self.bridge_alive = alive
-            self.bridge_cond.notify_all()
+    def on_liveliness(self, service: str, alive: bool) -> None:
+        with self.alive_cond:
+            if self.alive.get(service) and not alive:
+                self.losses[service] = self.losses.get(service, 0) + 1
+            self.alive[service] = alive
+            self.alive_cond.notify_all()
+        self._wake()
 
-    def wait_bridge(self, timeout_s: float) -> bool:
-        with self.bridge_cond:
-            return self.bridge_cond.wait_for(lambda: self.bridge_alive, timeout_s)
+    def wait_alive(self, service: str, timeout_s: float) -> bool:
+        with self.alive_cond:
+            return self.alive_cond.wait_for(lambda: self.alive.get(service, False), timeout_s)
+
+    def loss_counts(self) -> dict[str, int]:
+        with self.alive_cond:
+            return {s: self.losses.get(s, 0) for s in WATCHED_SERVICES}
 
     def on_world_state(self, msg: m.WorldState) -> None:
         with self.world_cond:
@@ -303,7 +312,7 @@ class Executive:
         if not reply.feasible:
             raise Replan(f"motion infeasible for {step!r} from the current state: {reply.stage} {reply.reason}")
         command_id = f"{self.episode_id}/p{self.plan_id}/s{index}"
-        losses = self.inputs.bridge_losses
+        losses = self.inputs.loss_counts()
         self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
         done_ns = self._await_feedback(command_id, index, step, losses)
         # The world as mocap saw it once the step had ended; the effect must show in it.
@@ -317,19 +326,25 @@ class Executive:
             if observed is None:
                 raise Replan(f"effect of {step!r} not observed: {why}")
 
-    def _await_feedback(self, command_id: str, index: int, step: str, bridge_losses: int = 0) -> int:
+    def _await_feedback(self, command_id: str, index: int, step: str,
+                        losses: dict[str, int] | None = None) -> int:
         """Wait for the command's outcome; returns the time base stamp of its success.
 
-        If the bridge went away meanwhile (it was killed, or the network between us broke)
-        the command may be lost with it: once the bridge is back the robot is stopped and
-        the rest is replanned from wherever the world now is.
+        losses: the services' loss counts when the command was sent. If the bridge went
+        away meanwhile (killed, or the network between us broke) the command may be lost
+        with it; if motion went away, a change of the world could not be re-checked. Either
+        way the robot is stopped, and once the service is back the rest is replanned from
+        wherever the world now is.
         """
+        losses = losses if losses is not None else self.inputs.loss_counts()
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():
                 raise EpisodeEnd("failed", "planner stopped")
-            if self.inputs.bridge_losses != bridge_losses:
-                self._bridge_lost(step)
+            now_losses = self.inputs.loss_counts()
+            for service in WATCHED_SERVICES:
+                if now_losses[service] != losses[service]:
+                    self._service_lost(service, step)
             try:
                 fb = self.inputs.feedback.get(timeout=0.05)
             except queue.Empty:
@@ -350,13 +365,15 @@ class Executive:
                 raise Replan(f"step {step!r} {fb.status}: {fb.reason}")
         raise EpisodeEnd("failed", f"no result for {step!r} within {self.t.step_s:.0f} s")
 
-    def _bridge_lost(self, step: str) -> None:
-        """The bridge vanished during ``step``: wait for it to come back, stop the robot, replan."""
-        if not self.inputs.wait_bridge(self.t.services_s):
-            raise EpisodeEnd("failed", f"the bridge went away during {step!r} and was not back within "
+    def _service_lost(self, service: str, step: str) -> None:
+        """``service`` vanished during ``step``: stop the robot, wait for the service, replan."""
+        if service != "bridge":
+            self._stop_robot()  # the bridge is there to hear it; a lost bridge stopped the robot with it
+        if not self.inputs.wait_alive(service, self.t.services_s):
+            raise EpisodeEnd("failed", f"{service} went away during {step!r} and was not back within "
                              f"{self.t.services_s:.0f} s")
         self._stop_robot()
-        raise Replan(f"bridge lost during {step!r}; it is back")
+        raise Replan(f"{service} lost during {step!r}; it is back")
 
     # -- watching the world -----------------------------------------------------
 

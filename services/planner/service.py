@@ -45,11 +45,12 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
 
-        def on_bridge(sample: zenoh.Sample) -> None:
-            executive.inputs.on_bridge_liveliness(sample.kind == zenoh.SampleKind.PUT)
+        def on_health(sample: zenoh.Sample) -> None:
+            service = str(sample.key_expr).rsplit("/", 1)[-1]
+            executive.inputs.on_liveliness(service, sample.kind == zenoh.SampleKind.PUT)
 
-        holder["bridge_watch"] = bus.session.liveliness().declare_subscriber(
-            m.health_key("bridge"), on_bridge, history=True)
+        holder["health_watch"] = bus.session.liveliness().declare_subscriber(
+            f"{m.HEALTH_PREFIX}/*", on_health, history=True)
 
         def episode() -> None:
             executive.status("waiting", reason="waiting for " + ", ".join(sorted(REQUIRED_SERVICES)))

@@ -1,7 +1,8 @@
 """Services and the router killed with SIGKILL in the middle of demo 1 and started again (`tamp up --restart N`).
 
-The robot stops while the planner is gone or unreachable (the bridge's watchdog), the clients reconnect,
-the episode continues, re-planned from the current state, and reaches the goal.
+The robot stops while the planner is gone or unreachable (the bridge's watchdog) and while motion is gone
+(the executive), the clients reconnect, a restarted simulated bridge continues its world from its
+checkpoint, and the episode continues, re-planned from the current state, and reaches the goal.
 """
 
 from __future__ import annotations
@@ -57,6 +58,11 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
         assert watchdog, "the robot was stopped while the planner was gone"
         plans = [m.decode(x.data, m.PlanMsg) for x in read_messages(log) if x.topic == m.PLAN.key]
         assert plans[-1].steps[0].startswith("move ladle"), "re-planned from the current state: ladle in hand"
+    if service == "motion":
+        # the executive cannot re-check a changing world without motion: the robot waits at rest
+        assert any(f.status == "stopped" for f in feedback), "the robot was stopped while motion was gone"
+        plans = [m.decode(x.data, m.PlanMsg) for x in read_messages(log) if x.topic == m.PLAN.key]
+        assert "motion lost" in plans[-1].cause and plans[-1].steps[0].startswith("move ladle"), plans[-1]
     if service == "bridge":
         # the simulated world survived its simulator: the restarted bridge still holds the ladle
         states = [m.decode(x.data, m.RobotState) for x in read_messages(log) if x.topic == m.ROBOT_STATE.key]

@@ -21,17 +21,18 @@ def executive(services_s: float = 5.0) -> tuple[Executive, FakeBus]:
     bus = FakeBus("planner")
     ex = Executive(bus, SCENE, timeouts=Timeouts(services_s=services_s, step_s=10.0))
     ex.plan = [STEP]
-    ex.inputs.on_bridge_liveliness(True)
+    ex.inputs.on_liveliness("bridge", True)
+    ex.inputs.on_liveliness("motion", True)
     return ex, bus
 
 
 def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
     ex, bus = executive()
-    losses = ex.inputs.bridge_losses
+    losses = ex.inputs.loss_counts()
 
     def restart() -> None:
-        ex.inputs.on_bridge_liveliness(False)
-        threading.Timer(0.2, ex.inputs.on_bridge_liveliness, args=(True,)).start()
+        ex.inputs.on_liveliness("bridge", False)
+        threading.Timer(0.2, ex.inputs.on_liveliness, args=("bridge", True)).start()
 
     threading.Timer(0.1, restart).start()
     with pytest.raises(Replan, match="bridge lost during 'move idle ladle loc1'"):
@@ -39,10 +40,30 @@ def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
     assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"], "stopped once the bridge is back"
 
 
+def test_motion_lost_during_a_step_stops_the_robot_at_once_and_replans_when_it_is_back() -> None:
+    ex, bus = executive()
+    losses = ex.inputs.loss_counts()
+    stops_while_gone: list[int] = []
+
+    def kill_motion() -> None:
+        ex.inputs.on_liveliness("motion", False)
+        ex.inputs.on_liveliness("planner", False)  # other services come and go without effect
+
+    def restart_motion() -> None:
+        stops_while_gone.append(len(bus.of(m.ROBOT_COMMAND)))
+        ex.inputs.on_liveliness("motion", True)
+
+    threading.Timer(0.1, kill_motion).start()
+    threading.Timer(0.5, restart_motion).start()
+    with pytest.raises(Replan, match="motion lost during"):
+        ex._await_feedback("c1", 0, STEP, losses)
+    assert stops_while_gone == [1], "the robot was stopped while motion was gone"
+
+
 def test_a_bridge_that_does_not_come_back_ends_the_episode() -> None:
     ex, bus = executive(services_s=0.3)
-    losses = ex.inputs.bridge_losses
-    threading.Timer(0.1, ex.inputs.on_bridge_liveliness, args=(False,)).start()
+    losses = ex.inputs.loss_counts()
+    threading.Timer(0.1, ex.inputs.on_liveliness, args=("bridge", False)).start()
     with pytest.raises(EpisodeEnd, match="went away during") as ended:
         ex._await_feedback("c1", 0, STEP, losses)
     assert ended.value.state == "failed"
@@ -53,7 +74,7 @@ def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
     fb = m.RobotFeedback(command_id="c1", status="succeeded")
     fb.header = m.Header(sender="bridge", seq=3, stamp_ns=42)
     threading.Timer(0.1, ex.inputs.on_feedback, args=(fb,)).start()
-    assert ex._await_feedback("c1", 0, STEP, ex.inputs.bridge_losses) == 42
+    assert ex._await_feedback("c1", 0, STEP, ex.inputs.loss_counts()) == 42
     assert bus.of(m.ROBOT_COMMAND) == []
 
 
