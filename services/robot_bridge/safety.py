@@ -16,7 +16,8 @@ from services.robot_bridge import stretch_model as sm
 
 BOUNDARY_SLACK_M = 0.001
 STALE_AFTER_NS = 5_000_000_000
-"""A command stamped this much before the bridge's clock is refused as stale."""
+"""A command stamped this much before the bridge's clock is refused as stale (or this much after it,
+as coming from a clock that does not follow the bridge's)."""
 
 SPEED_LIMITS: dict[str, float] = {
     "base_m_s": sm.BASE_MAX_SPEED_M_S,
@@ -143,6 +144,9 @@ def check_command(cmd: m.RobotCommand, ctx: CommandContext, limits: Limits | Non
     if age_ns > limits.stale_after_ns:
         return (f"stale command: stamped {age_ns / 1e9:.1f} s before the bridge clock "
                 f"(limit {limits.stale_after_ns / 1e9:.1f} s)")
+    if -age_ns > limits.stale_after_ns:  # every service follows the bridge's clock: this is a broken one
+        return (f"command from the future: stamped {-age_ns / 1e9:.1f} s after the bridge clock "
+                f"(limit {limits.stale_after_ns / 1e9:.1f} s); the sender's clock does not follow the bridge's")
     if ctx.running_command_id is not None:
         return f"busy with command {ctx.running_command_id!r} (send a stop first)"
     traj = cmd.trajectory

@@ -71,6 +71,7 @@ REFUSED = [
     ("bad effect kind", command(effect={"kind": "pour", "affordance": "liquid", "receiver": "ladle",
                                         "sender": "pot"}), {}, "effect.kind 'pour'"),
     ("stale", command(stamp_ns=NOW_NS - STALE_AFTER_NS - 1), {}, "stale command"),
+    ("future", command(stamp_ns=NOW_NS + STALE_AFTER_NS + 1), {}, "command from the future"),
     ("busy", command(command_id="c2"), {"running_command_id": "c1"}, "busy with command 'c1'"),
     ("grip while holding", command(kind="grip", object="ladle"), {"held": "pot"}, "already holding pot"),
     ("grip too wide an object", command(kind="grip", object="wide"), {}, "exceeds the gripper"),
