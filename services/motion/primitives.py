@@ -514,6 +514,28 @@ def _run(step: _Step, tokens: list[str]) -> Motion:
     return getattr(step, kind)(args)
 
 
+START_TOLERANCE_M = 0.005
+"""How far outside its range a measured joint may be (encoder and mocap noise) before the start is refused."""
+
+
+def _check_start(step: _Step) -> None:
+    """The robot must start where it can be: inside the room, with its joints in their ranges.
+
+    A trajectory from an impossible start would be refused by the bridge (or worse, not),
+    so the answer is "infeasible from here" with the reason, not a trajectory.
+    """
+    base = step.base
+    boundary = step.derived.scene.environment.boundary
+    if not shapely.Polygon(boundary).buffer(START_TOLERANCE_M).contains(shapely.Point(base.x, base.y)):
+        raise StepFailure("start", f"the robot at ({base.x:.3f}, {base.y:.3f}) is outside the environment "
+                          "boundary")
+    lift_m, extension_m = step.arm
+    if not st.within_limits(lift_m, extension_m, tol_m=START_TOLERANCE_M):
+        (lo_z, hi_z), (lo_d, hi_d) = st.joint_limits()["lift_m"], st.joint_limits()["extension_m"]
+        raise StepFailure("start", f"the arm at lift {lift_m:.3f} m, extension {extension_m:.3f} m is outside "
+                          f"its ranges (lift {lo_z}..{hi_z} m, extension {lo_d}..{hi_d} m)")
+
+
 def plan_motion(request: MotionRequest) -> MotionReply:
     """The motion planner: a trajectory for ``request.step`` in ``request.world``, or why not.
 
@@ -522,6 +544,7 @@ def plan_motion(request: MotionRequest) -> MotionReply:
     step: _Step | None = None
     try:
         step = _Step(request, cached_world(request.world))
+        _check_start(step)
         motion = _run(step, request.step.split())
     except WorldError as exc:
         return MotionReply(

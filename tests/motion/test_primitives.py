@@ -242,3 +242,17 @@ def test_grip_lifts_a_tool_out_of_a_container_it_leans_on(monkeypatch):
     monkeypatch.setattr(primitives._Step, "container_at", lambda self, point, ignore: None)
     stuck = plan_motion(request("grip ladle loc2", w))
     assert not stuck.feasible and stuck.object == "pot"  # checked whole, it could never leave the wall
+
+
+@pytest.mark.parametrize(("start", "message"), [
+    ({"robot": (4.5, 1.0, 0.0)}, "the robot at (4.500, 1.000) is outside the environment boundary"),
+    ({"lift_m": 1.3}, "the arm at lift 1.300 m, extension 0.000 m is outside its ranges"),
+    ({"extension_m": -0.1}, "extension -0.100 m is outside its ranges"),
+])
+def test_an_impossible_start_is_infeasible_with_the_reason(start, message):
+    objects = [box("table", 2.0, 3.0, (0.8, 0.5, 0.6)), ladle(2.0, 2.9, 0.6)]
+    reply = plan_motion(request("gofromto idle loc1 ladle loc1", world(objects, **start)))
+    assert not reply.feasible and reply.stage == "start"
+    assert message in reply.reason
+    sane = plan_motion(request("gofromto idle loc1 ladle loc1", world(objects)))
+    assert sane.feasible, "the same step from a sane start"
