@@ -28,6 +28,7 @@ BENCHMARKS: dict[str, str] = {
     "bus": "bench_bus.py",
     "motion": "bench_motion.py",
     "recorder": "bench_recorder.py",
+    "soak": "bench_soak.py",
     "episode": "bench_episode.py",
 }
 ROW_KEYS = ("benchmark", "name", "value", "unit", "baseline", "ratio")

@@ -71,7 +71,7 @@ class FrameFilter:
             return m.RigidBody(name=body.name, id=body.id, pose=m.Pose(position=(0.0, 0.0, 0.0),
                                orientation=IDENTITY_QUAT), tracked=False, error_m=0.0), None
         values = (*body.pose.position, *body.pose.orientation, body.error_m)
-        if not all(math.isfinite(v) for v in values):
+        if not all(map(math.isfinite, values)):  # map, not a generator: this runs per body at 240 Hz
             return None, NOT_FINITE
         if abs(quat_norm(body.pose.orientation) - 1.0) > QUATERNION_TOLERANCE:
             return None, NON_UNIT_QUATERNION

@@ -63,8 +63,12 @@ def to_local(pose: m.Pose, point: Sequence[float]) -> np.ndarray:
 
 
 def quat_norm(q: Sequence[float]) -> float:
-    """The Euclidean norm of a quaternion (1 for a valid orientation)."""
-    return math.sqrt(sum(c * c for c in q))
+    """The Euclidean norm of a quaternion (1 for a valid orientation).
+
+    Unrolled (the same sum in the same order as ``sum(c * c for c in q)``): it runs per body per frame.
+    """
+    x, y, z, w = q
+    return math.sqrt(x * x + y * y + z * z + w * w)
 
 
 def angle_between(q1: Sequence[float], q2: Sequence[float]) -> float:
@@ -96,7 +100,13 @@ def slerp(q1: Sequence[float], q2: Sequence[float], alpha: float) -> Quat:
 
 
 def interpolate_pose(p1: m.Pose, p2: m.Pose, alpha: float) -> m.Pose:
-    """The pose a fraction alpha of the way from p1 to p2 (linear position, slerp orientation)."""
+    """The pose a fraction alpha of the way from p1 to p2 (linear position, slerp orientation).
+
+    Between equal poses it is that pose, returned as is: most bodies of a scene stand still,
+    and the slerp costs tens of microseconds per body per 240 Hz frame.
+    """
+    if p1 == p2:
+        return p2
     pos = tuple(a + alpha * (b - a) for a, b in zip(p1.position, p2.position, strict=True))
     return m.Pose(position=pos, orientation=slerp(p1.orientation, p2.orientation, alpha))  # type: ignore[arg-type]
 

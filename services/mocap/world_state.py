@@ -115,6 +115,9 @@ class WorldStateEstimator:
         self._found_again: set[str] = set()
         self._moved_at_ns: dict[str, int] = {}
         self._announced_removed: set[str] = set()
+        # Only tools (affordances) and containers take part in facts; the rest is clutter to them.
+        self._fact_names = frozenset(o.name for o in scene.objects if o.affordances or f.is_container(o))
+        self._facts_inputs: tuple | None = None
         self.facts = self._compute_facts()
 
     # -- inputs ---------------------------------------------------------------
@@ -180,8 +183,25 @@ class WorldStateEstimator:
         merged.update({n: set(v) for n, v in self.observed_has.items()})
         return merged
 
+    def _inputs_of_facts(self, live: list[str]) -> tuple:
+        """Everything :meth:`_compute_facts` reads, comparable with ==.
+
+        Facts are recomputed on every frame (240 Hz) and every robot state, but while nothing
+        they depend on changes (the robot idle, objects still, contents unchanged) they are the
+        same: comparing these inputs is much cheaper than the geometry.
+        """
+        return (tuple(live), [self.poses[n] for n in live if n in self._fact_names], self.robot.base,
+                self.robot.arm, self.robot.held, self.robot.held_loc,
+                {n: frozenset(v) for n, v in self.has.items() if v},
+                {n: frozenset(v) for n, v in self.observed_has.items()})
+
     def _compute_facts(self) -> list[str]:
         live = self._live_names()
+        inputs = self._inputs_of_facts(live)
+        if inputs == self._facts_inputs:
+            # Same inputs, same result; self.has already holds what the last computation made of them.
+            return list(self.facts)
+        self._facts_inputs = inputs
         poses = {n: self.poses[n] for n in live}
         pairs = f.inside_pairs(self.scene, poses, self.t.inside_margin_m)
         # derived contents are sticky: a ladle lifted out of the pot still carries the soup
@@ -217,6 +237,8 @@ class WorldStateEstimator:
             if name == self.robot.held or name in self.lost:
                 self._moved_ref[name] = pos  # the robot moves what it holds; that is no surprise
                 continue
+            if pos == self._moved_ref[name]:
+                continue  # where it was last reported (the common case: most things stand still)
             last = self._moved_at_ns.get(name)
             if last is not None and now_ns - last < self.t.moved_min_period_ns:
                 continue  # still moving: the displacement keeps and is reported once the period ends
@@ -249,6 +271,8 @@ class WorldStateEstimator:
             prev = before.get(obj.name)
             if prev is None:
                 return True
+            if prev == obj.pose:
+                continue  # unchanged: no need for the distance and the angle
             if distance(prev.position, obj.pose.position) > self.t.position_m:
                 return True
             if angle_between(prev.orientation, obj.pose.orientation) > self.t.angle_rad:

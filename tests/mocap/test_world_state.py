@@ -249,3 +249,25 @@ def test_an_object_carried_away_by_hand_is_news_not_a_stream():
     # the last event was raised with the bowl at rest: 3 cm more from there is no news
     nudge = est.on_frame(scene_frame(scene, 3 * NS_PER_S, 999, moved={"bowl": (x + 1.03, y, z)}))
     assert not [e for e in nudge.events if e.kind == "moved"]
+
+
+def test_a_still_world_reuses_its_facts_and_a_change_is_seen_on_its_frame(monkeypatch):
+    """Facts are geometry per frame at 240 Hz; while nothing they depend on changes they are reused."""
+    from services.mocap import world_state
+
+    scene = demo1()
+    est = estimator(scene)
+    calls = []
+    real = world_state.f.inside_pairs
+    monkeypatch.setattr(world_state.f, "inside_pairs", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    run_frames(est, scene, 0, 240)
+    assert len(calls) <= 1, "a second of still frames recomputed the geometry"
+    dipped = est.on_frame(scene_frame(scene, NS_PER_S, 240, moved={"ladle": LADLE_IN_POT}))
+    assert "inside(ladle,pot)" in dipped.state.facts and "has_liquid(ladle)" in dipped.state.facts
+    # contents seen by perception count at once too, though no pose moved
+    seen = ContentsObservation(stamp_ns=NS_PER_S + MS, has={"pot": [], "ladle": [], "bowl": ["liquid"]},
+                               present={"pot": True, "ladle": True, "bowl": True})
+    assert "has_liquid(bowl)" in est.on_contents(seen).state.facts
+    # and the robot taking the ladle (held, from the bridge's state) at once as well
+    held = est.on_robot_state(robot_state(NS_PER_S + 2 * MS, held="ladle", held_loc=1))
+    assert "gripped(ladle)" in held.state.facts
