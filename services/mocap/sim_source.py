@@ -4,11 +4,15 @@ The simulator publishes its truth at its own rate; OptiTrack runs at 240 Hz.
 :class:`SimMocap` emits every frame of the 240 Hz grid that falls between two
 truth samples, interpolating poses (linear position, slerp orientation), and can
 add the imperfections of a real system: position noise (seeded), latency and
-dropped frames, all off by default.
+dropped frames, all off by default. A body that moved between two truth samples
+faster than anything in the scene can move (an injected event teleported it) is not
+slid through the space between: it shows at its new place from the next frame on,
+as real motion capture would see it.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
@@ -20,6 +24,8 @@ from services.mocap.frames import FRAME_RATE_HZ, ROBOT_BODY, ContentsObservation
 from services.mocap.geometry import interpolate_pose
 
 NS_PER_S = 1_000_000_000
+JUMP_SPEED_M_S = 3.0
+"""Faster than this between two truth samples is a jump, not a motion (the Stretch moves < 1 m/s)."""
 
 
 @dataclass
@@ -118,9 +124,10 @@ class SimMocap:
         alpha = 1.0 if t1_ns == t0_ns else (stamp - t0_ns) / (t1_ns - t0_ns)
         alpha = min(1.0, max(0.0, alpha))
         bodies = []
+        jump_m = JUMP_SPEED_M_S * (t1_ns - t0_ns) / NS_PER_S
         for name in sorted(after):
             pose = after[name]
-            if name in before:
+            if name in before and math.dist(before[name].position, pose.position) <= jump_m:
                 pose = interpolate_pose(before[name], pose, alpha)
             if self.options.noise_m > 0.0:
                 noise = self._rng.normal(0.0, self.options.noise_m, 3)

@@ -66,6 +66,19 @@ def test_interpolation_is_linear_in_position_and_slerp_in_orientation():
         assert math.isclose(sum(q * q for q in poses["ladle"].orientation), 1.0, rel_tol=1e-12)
 
 
+def test_a_teleported_body_shows_at_its_new_place_from_the_next_frame_not_halfway():
+    sim = SimMocap()
+    frames, _ = run(sim, 0.2)
+    moved = truth_at(10 * TRUTH_PERIOD_NS + TRUTH_PERIOD_NS)
+    moved.bodies[1] = m.TruthBody(name="pot", pose=m.Pose(position=(2.0, 0.5, 0.75)))  # 1 m in 20 ms
+    after, _ = sim.push(moved)
+    assert after, "the frames between the two truths"
+    pots = [next(b.pose.position for b in f.bodies if b.name == "pot") for f in after]
+    assert all(p == (2.0, 0.5, 0.75) for p in pots), pots
+    robots = [next(b.pose.position[0] for b in f.bodies if b.name == "stretch") for f in after]
+    assert robots == sorted(robots) and robots[0] < robots[-1], "what moves at robot speed is still interpolated"
+
+
 def test_contents_observation_comes_with_each_truth():
     _, contents = run(SimMocap(), 0.1)
     assert len(contents) == 6
