@@ -17,10 +17,9 @@ Two measurements on `scenes/clutter30.json` (demo 1 plus 22 boxes: 29 objects an
   which the ladle is displaced, to the log_time of the first `tamp/robot/command` "stop" after it
   (and to the first `tamp/episode/status` "planning" with a "world changed" reason). Both times
   come from the one recorder clock, so the difference is the end-to-end reaction: mocap, world
-  state, executive, command. The first displaced frame, not the first one at the new place: the
-  simulated mocap interpolates a teleport across the 240 Hz frames between two 50 Hz truth
-  samples, the executive can react to a partial move, and the frame at the new place may come a
-  truth sample (20 ms) later; measuring from the first visible change never flatters. Target
+  state, executive, command. From the first displaced frame (the simulated mocap shows a teleport
+  whole from the next 240 Hz frame, see JUMP_SPEED_M_S in services/mocap/sim_source.py; counting
+  from the first visible change would never flatter a partial one). Target
   100 ms (ratio < 1 meets it). Baseline from the same log: the mocap stage alone, frame to the
   "moved ladle" world event, so the ratio says how much the executive adds on a noisy machine.
   Each episode is cut off by `--timeout` once its changes are over (exit 1 is expected).
