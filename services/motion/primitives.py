@@ -55,7 +55,13 @@ from services.motion.sampling import sample_base_pose
 from services.motion.world_model import DerivedWorld, WorldError, cached_world
 
 MAX_SAMPLES = 60
-"""Base poses given the full arm check per request (after the cheap rejections)."""
+"""Base poses given the full arm check per round (after the cheap rejections)."""
+SAMPLE_ROUNDS = 3
+"""Rounds of MAX_SAMPLES base poses before a step is called infeasible. In paper mode one
+"infeasible" bans the step for the rest of the episode, so a pose that exists but is rare
+(a tool tip lowered into a pot from a tool held at an odd angle: about 1 batch in 20 misses
+it) deserves more than one unlucky draw. Feasible steps are unaffected: they return in the
+first round that finds a pose, with the same seeded draws as before."""
 AT_TARGET_TOL_M = 0.05
 """How close the end effector must already be for grip / do / cease."""
 FINGER_CLEARANCE_M = 0.03
@@ -313,31 +319,36 @@ class _Step:
                 return motion
         region = reachable_region(self.derived.free_space, (current.x, current.y))
         lo, hi = reach_range_m(tip)
-        candidates = sample_base_pose(
-            (current.x, current.y),
-            region,
-            (float(goal[0]), float(goal[1])),
-            self.rng,
-            MAX_SAMPLES,
-            (max(lo - REACH_MARGIN_M, 0.0), hi + REACH_MARGIN_M),
-            accept=aligned,
-        )
-        for cx, cy in candidates:
-            res = attempt(BaseState(float(cx), float(cy), current.theta), rise_base=current)
-            self.samples.append((float(cx), float(cy), res.theta))
-            if not res.reachable:
-                continue
-            path = shortest_base_path(
-                (current.x, current.y, current.theta), (float(cx), float(cy), res.theta), self.derived.roadmap
+        tried = 0
+        for _ in range(SAMPLE_ROUNDS):
+            candidates = sample_base_pose(
+                (current.x, current.y),
+                region,
+                (float(goal[0]), float(goal[1])),
+                self.rng,
+                MAX_SAMPLES,
+                (max(lo - REACH_MARGIN_M, 0.0), hi + REACH_MARGIN_M),
+                accept=aligned,
             )
-            if path is None:
-                failures[("base_pose", "")] += 1
-                reasons.setdefault(("base_pose", ""), "no base path to the sampled pose")
-                continue
-            motion = plan_drive(res, path)
-            if motion is not None:
-                return motion
-        raise self._failure(failures, reasons, target, len(candidates))
+            tried += len(candidates)
+            for cx, cy in candidates:
+                res = attempt(BaseState(float(cx), float(cy), current.theta), rise_base=current)
+                self.samples.append((float(cx), float(cy), res.theta))
+                if not res.reachable:
+                    continue
+                path = shortest_base_path(
+                    (current.x, current.y, current.theta), (float(cx), float(cy), res.theta), self.derived.roadmap
+                )
+                if path is None:
+                    failures[("base_pose", "")] += 1
+                    reasons.setdefault(("base_pose", ""), "no base path to the sampled pose")
+                    continue
+                motion = plan_drive(res, path)
+                if motion is not None:
+                    return motion
+            if len(candidates) < MAX_SAMPLES:
+                break  # the region offered no more: another round would draw the same scarcity
+        raise self._failure(failures, reasons, target, tried)
 
     def _pre_retract(self, carried: Carried | None, exclude: frozenset[str]) -> ArmResult:
         """Raise/retract at the current pose before driving (out of a container the tip is in)."""

@@ -15,7 +15,7 @@ from services.motion.plot import plot_plan
 from services.motion.primitives import plan_motion
 from services.motion.simulate import apply_motion, initial_world
 from services.motion.world_model import clear_cache
-from services.scene.load import load_scene, scene_to_dict
+from services.scene.load import load_scene, scene_from_dict, scene_to_dict
 from tests.motion.checker import check_reply
 from tests.motion.worlds import box, ladle, request, world
 from tests.paper import DEMO1_PLAN
@@ -256,3 +256,21 @@ def test_an_impossible_start_is_infeasible_with_the_reason(start, message):
     assert message in reply.reason
     sane = plan_motion(request("gofromto idle loc1 ladle loc1", world(objects)))
     assert sane.feasible, "the same step from a sane start"
+
+
+def test_a_rare_but_existing_pose_is_not_lost_to_one_unlucky_batch_of_samples():
+    """Regression: with the ladle gripped 25 cm further along the table, lowering its tip into the pot works
+    from few base poses; seeds 24 and 26 missed them all in one batch of 60 and paper mode then banned the
+    step for the whole episode. Further rounds find them."""
+    data = msgspec.json.decode(DEMO1.read_bytes())
+    next(o for o in data["objects"] if o["name"] == "ladle")["pose"]["position"][0] = 1.25
+    scene = scene_from_dict(data, source="demo 1, ladle at x=1.25")
+    w = initial_world(scene_to_dict(scene), scene)
+    for step in ("gofromto idle loc1 ladle loc1", "grip ladle loc1"):
+        reply = plan_motion(request(step, w))
+        assert reply.feasible, reply.reason
+        w = apply_motion(w, reply)
+    for seed in (24, 26):
+        reply = plan_motion(request("move ladle loc1 pot loc1", w, seed=seed))
+        assert reply.feasible, reply.reason
+        assert check_reply(reply) == [], "and the independent checker agrees it is collision-free"
