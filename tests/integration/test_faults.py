@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from services.bus import messages as m
 from services.recorder.logfile import read_messages
@@ -52,6 +53,11 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     code, out = run_and_kill(service, log)
     assert f"{service} died (code -9); restarted" in out, out
     assert code == 0, out
+    if service != "router":
+        # the recorder stayed up and connected: the log of the whole episode has nothing missing
+        with open(log, "rb") as f:
+            stats = next(dict(r.metadata) for r in make_reader(f).iter_metadata() if r.name == "tamp.recorder")
+        assert stats["gaps"] == "0" and stats["dropped_backlog"] == "0", stats
     feedback = [m.decode(x.data, m.RobotFeedback) for x in read_messages(log) if x.topic == m.ROBOT_FEEDBACK.key]
     if service == "planner":
         watchdog = [f for f in feedback if f.status == "stopped" and "watchdog" in f.reason]
