@@ -13,9 +13,7 @@ validation on receive), so the ratio is measured side by side.
 from __future__ import annotations
 
 import argparse
-import json
 import queue
-import socket
 import statistics
 import subprocess
 import sys
@@ -27,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import zenoh  # noqa: E402
 
+from services.bench import free_port, report, standalone_arguments
 from services.bus import messages as m  # noqa: E402
 from services.bus.config import BusOptions, build_config  # noqa: E402
 from services.bus.router import router_config, run_router  # noqa: E402
@@ -36,12 +35,6 @@ PING = "tamp/bench/ping"
 PONG = "tamp/bench/pong"
 PING_TOPIC = m.Topic(PING, m.LogRecord)
 PONG_TOPIC = m.Topic(PONG, m.LogRecord)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def echo(kind: str, endpoint: str) -> None:
@@ -134,18 +127,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--echo", choices=("raw", "bus"), help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--json", dest="json_path")
+    standalone_arguments(parser, "fewer messages")
     args = parser.parse_args()
     if args.echo:
         echo(args.echo, args.connect)
         return 0
-    rows = run(args.quick)
-    for row in rows:
-        print(f"{row['name']:<32} {row['value']:>10} {row['unit']}   raw {row['baseline']:>10}   "
-              f"ratio {row['ratio']}")
-    if args.json_path:
-        Path(args.json_path).write_text(json.dumps(rows, indent=2))
+    report("bus", run(args.quick), args.json)
     return 0
 
 

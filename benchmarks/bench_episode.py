@@ -23,8 +23,6 @@ shared machine: compare ratios, not seconds.
 from __future__ import annotations
 
 import argparse
-import json
-import socket
 import statistics
 import subprocess
 import sys
@@ -33,16 +31,12 @@ import time
 from pathlib import Path
 from typing import Any
 
+from services.bench import free_port, report, standalone_arguments
+
 REPO = Path(__file__).resolve().parents[1]
 SCENE = "scenes/soup_demo1.json"
 TARGET_S = 15.0
 EPISODE_TIMEOUT_S = 300.0
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def _timed(argv: list[str], what: str) -> float:
@@ -60,7 +54,7 @@ def episode_s(secure: bool = False) -> float:
     """One `tamp up` of demo 1 at full speed on a free port, logging to a temporary file."""
     proto = "tls" if secure else "tcp"
     with tempfile.TemporaryDirectory() as tmp:
-        argv = ["up", SCENE, "--speed", "0", "--listen", f"{proto}/127.0.0.1:{_free_port()}",
+        argv = ["up", SCENE, "--speed", "0", "--listen", f"{proto}/127.0.0.1:{free_port()}",
                 "--log", str(Path(tmp) / "episode.mcap"), "--timeout", str(EPISODE_TIMEOUT_S)]
         return _timed([*argv, "--secure"] if secure else argv, "tamp up" + (" --secure" if secure else ""))
 
@@ -92,15 +86,9 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="one plain episode, no --secure one")
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+    standalone_arguments(parser, "one plain episode, no --secure one")
     args = parser.parse_args()
-    rows = run(quick=args.quick)
-    for row in rows:
-        print(f"{row['name']:36s} {row['value']:8.2f} {row['unit']:2s} baseline {row['baseline']:8.2f} "
-              f"({row['baseline_name']}) ratio {row['ratio']:.2f}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
+    report("episode", run(quick=args.quick), args.json)
     return 0
 
 

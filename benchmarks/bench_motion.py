@@ -16,7 +16,6 @@ helps more). Targets: arm waypoints <= 2 ms, a full primitive <= 20 ms, demo 1's
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import time
@@ -29,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from services.bench import report, standalone_arguments  # noqa: E402
 from services.bus import messages as m  # noqa: E402
 from services.motion import arm as arm_module  # noqa: E402
 from services.motion.arm import arm_waypoints  # noqa: E402
@@ -217,17 +217,9 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
-    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    standalone_arguments(parser, "fewer repeats")
     args = parser.parse_args()
-    rows = run(quick=args.quick)
-    print(f"{'benchmark':<58} {'value':>10} {'baseline':>10} {'ratio':>7}")
-    for r in rows:
-        base = f"{r['baseline']:.1f}ms" if r["baseline"] is not None else "-"
-        ratio = f"{r['ratio']:.1f}x" if r["ratio"] is not None else "-"
-        print(f"{r['name']:<58} {r['value']:>8.2f}{r['unit']:<2} {base:>10} {ratio:>7}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
+    report("motion", run(quick=args.quick), args.json)
     return 0
 
 

@@ -15,7 +15,6 @@ measured without that pruning.
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
@@ -26,6 +25,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from services.bench import report, standalone_arguments  # noqa: E402
 from services.planner.pddl import domain_pddl, problem_pddl  # noqa: E402
 from services.planner.solver import WarmSolver, solve_cold_cli  # noqa: E402
 from services.scene.load import load_scene, scene_from_dict  # noqa: E402
@@ -100,17 +100,9 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
-    parser.add_argument("--quick", action="store_true", help="fewer repeats and sizes")
+    standalone_arguments(parser, "fewer repeats and sizes")
     args = parser.parse_args()
-    rows = run(quick=args.quick)
-    print(f"{'benchmark':<36} {'value':>10} {'baseline':>10} {'ratio':>7}")
-    for r in rows:
-        base = f"{r['baseline']:.1f}" if r["baseline"] is not None else "-"
-        ratio = f"{r['ratio']:.1f}x" if r["ratio"] is not None else "-"
-        print(f"{r['name']:<36} {r['value']:>8.1f}{r['unit']:<2} {base:>10} {ratio:>7}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
+    report("planning", run(quick=args.quick), args.json)
     return 0
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
+from services.bench import free_port, report, standalone_arguments
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.router import router_config, run_router
@@ -35,14 +36,6 @@ REPO = Path(__file__).resolve().parents[1]
 TARGET_MSG_S = 20_000
 MARKER = "bench-end"
 KEY = m.log_key("bench")
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _payloads(n: int) -> list[bytes]:
@@ -109,7 +102,7 @@ def _holds_marker(path: Path) -> bool:
 
 def recorder_rate(n: int) -> dict[str, float]:
     """Publish n messages through a router into `tamp record`; rates and what the file holds."""
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     stop = threading.Event()
     router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
     router.start()
@@ -160,19 +153,14 @@ def run(quick: bool = False) -> list[dict]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="5,000 messages instead of 50,000")
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+    standalone_arguments(parser, "5,000 messages instead of 50,000")
     parser.add_argument("--publish", nargs=2, metavar=("N", "ENDPOINT"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.publish:
         publish(int(args.publish[0]), args.publish[1])
         return 0
     rows = run(quick=args.quick)
-    for row in rows:
-        print(f"{row['name']:24s} {row['value']:12.1f} {row['unit']:9s} baseline {row['baseline']:12.1f} "
-              f"ratio {row['ratio']:.3f}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2))
+    report("recorder", rows, args.json)
     lost = rows[2]["value"]
     return 0 if lost == 0 else 1
 

@@ -33,7 +33,6 @@ episode of 2 changes.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import signal
@@ -50,6 +49,7 @@ from typing import IO, Any
 
 from mcap.reader import make_reader
 
+from services.bench import free_port, report, standalone_arguments
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus, parse_attachment
@@ -77,13 +77,6 @@ EPISODES = (
     (("6.5:move:ladle:0.8,3.1,0.6", "11.5:move:ladle:1.2,3.1,0.6", "16.5:move:ladle:0.9,3.1,0.6"), 21.5),
 )
 QUICK_EPISODE = (("7:move:ladle:1.2,3.1,0.6", "12:move:ladle:0.85,3.1,0.6"), 17.0)
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 nobody listens on now (never the default 7447)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def _tamp(*args: str) -> list[str]:
@@ -511,15 +504,9 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="20 s of soak and one episode of 2 changes")
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+    standalone_arguments(parser, "20 s of soak and one episode of 2 changes")
     args = parser.parse_args()
-    rows = run(quick=args.quick)
-    for row in rows:
-        print(f"{row['name']:46s} {row['value']:10.3f} {row['unit']:12s} baseline {row['baseline']:10.3f} "
-              f"({row['baseline_name']}) ratio {row['ratio']:.3f}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2, default=str))
+    report("soak", run(quick=args.quick), args.json)
     return 0
 
 

@@ -16,6 +16,7 @@ import argparse
 import importlib.util
 import json
 import math
+import socket
 import sys
 import traceback
 from pathlib import Path
@@ -32,6 +33,13 @@ BENCHMARKS: dict[str, str] = {
     "episode": "bench_episode.py",
 }
 ROW_KEYS = ("benchmark", "name", "value", "unit", "baseline", "ratio")
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 nobody listens on now (so a benchmark or test never collides on 7447)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
 
 
 class BenchError(RuntimeError):
@@ -129,6 +137,20 @@ def print_table(rows: list[dict[str, Any]]) -> None:
     Console().print(table)
 
 
+def standalone_arguments(parser: argparse.ArgumentParser, quick_help: str) -> None:
+    """The flags every benchmark script takes when it runs alone (`python benchmarks/bench_X.py`)."""
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--json", metavar="PATH", help="also write the rows as JSON")
+
+
+def report(benchmark: str, rows: list[dict[str, Any]], json_path: str | None) -> None:
+    """A benchmark script's output when it runs alone: the same table and JSON as `tamp bench`."""
+    rows = [normalise_row(benchmark, row) for row in rows]
+    print_table(rows)
+    if json_path:
+        Path(json_path).write_text(json.dumps(rows, indent=2, default=str) + "\n")
+
+
 def run_bench(args: argparse.Namespace) -> int:
     """`tamp bench`: the exit code."""
     names = args.only or list(BENCHMARKS)
@@ -144,7 +166,7 @@ def run_bench(args: argparse.Namespace) -> int:
         return 2
     print_table(rows)
     if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n")
+        Path(args.json).write_text(json.dumps(rows, indent=2, default=str) + "\n")
     return 1 if any(row.get("error") for row in rows) else 0
 
 

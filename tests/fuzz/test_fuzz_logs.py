@@ -13,7 +13,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -36,6 +35,7 @@ from services.replay.verify import verify_messages
 from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.guard import no_hang
 from tests.fuzz.mutate import mutated_bytes
+from tests.netutil import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 SETTINGS = settings(max_examples=100, deadline=None,
@@ -178,14 +178,8 @@ def _damaged_files(tmp_path: Path) -> dict[str, Path]:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_tamp_replay_on_damaged_logs(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     stop = threading.Event()
     router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
     router.start()

@@ -28,7 +28,7 @@ import pytest
 
 from services.bus.secure import make_secure_profile
 from services.launcher import service_argvs
-from tests.hardening.netutil import wait_until
+from tests.netutil import wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE = REPO / "scenes" / "soup_demo1.json"

@@ -30,7 +30,7 @@ from services.bus.secure import (
     make_secure_profile,
     run_with_profile,
 )
-from tests.hardening.netutil import free_port, wait_listening, wait_until
+from tests.netutil import free_port, wait_listening, wait_until
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 10.0

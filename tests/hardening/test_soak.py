@@ -16,7 +16,7 @@ from pathlib import Path
 
 from services.bench import load_benchmark
 from services.scene.load import load_scene
-from tests.hardening.netutil import free_port
+from tests.netutil import free_port
 from tests.paper import DEMO1_PLAN
 
 REPO = Path(__file__).resolve().parents[2]

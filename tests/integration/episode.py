@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from collections import defaultdict
@@ -15,15 +14,10 @@ from mcap.reader import make_reader
 
 from services.bus import messages as m
 from services.recorder.logfile import read_messages
+from tests.netutil import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 EPISODE_TIMEOUT_S = 240
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass

@@ -39,6 +39,7 @@ from services.motion.simulate import initial_world
 from services.recorder.logfile import read_messages
 from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.malformed import accepted_oddities, refused_payloads
+from tests.netutil import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_SCENE = REPO / "scenes" / "soup_demo1.json"
@@ -61,12 +62,6 @@ SUBSCRIBED: dict[str, set[str]] = {
 
 BROKEN_ATTACHMENTS = (b"\xff\xfe not utf-8", b"fuzzer\x1f-1\x1f-5", None)
 """Attachments the recorder cannot use (undecodable, negative seq and stamp, none at all)."""
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _listening(port: int) -> bool:

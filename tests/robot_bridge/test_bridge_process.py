@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -18,13 +17,8 @@ from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.router import router_config, run_router
 from services.bus.session import Bus
+from tests.netutil import free_port
 from tests.robot_bridge.fixtures import REPO, kitchen_dict
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:

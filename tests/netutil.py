@@ -1,4 +1,4 @@
-"""Small helpers the hardening tests share: free ports and waiting on conditions (never fixed sleeps)."""
+"""Small helpers the process tests share: free ports and waiting on conditions (never fixed sleeps)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,9 @@ import socket
 import time
 from collections.abc import Callable
 
+from services.bench import free_port
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 nobody listens on now (so tests never collide on 7447)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+__all__ = ["free_port", "wait_listening", "wait_until"]
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02) -> None:
