@@ -96,7 +96,7 @@ class Inputs:
     replies_cond: threading.Condition = field(default_factory=threading.Condition)
     alive_cond: threading.Condition = field(default_factory=threading.Condition)
     alive: dict[str, bool] = field(default_factory=dict)
-    """Liveliness of the services a step depends on (WATCHED_SERVICES), from their health tokens."""
+    """Liveliness of every service by name, from its health token (a step watches WATCHED_SERVICES)."""
     losses: dict[str, int] = field(default_factory=dict)
     """How often each went away: a command in flight is lost with the bridge, the eyes with motion."""
     _repeated: tuple[str, str] | None = None
@@ -326,8 +326,7 @@ class Executive:
             if observed is None:
                 raise Replan(f"effect of {step!r} not observed: {why}")
 
-    def _await_feedback(self, command_id: str, index: int, step: str,
-                        losses: dict[str, int] | None = None) -> int:
+    def _await_feedback(self, command_id: str, index: int, step: str, losses: dict[str, int]) -> int:
         """Wait for the command's outcome; returns the time base stamp of its success.
 
         losses: the services' loss counts when the command was sent. If the bridge went
@@ -336,7 +335,6 @@ class Executive:
         way the robot is stopped, and once the service is back the rest is replanned from
         wherever the world now is.
         """
-        losses = losses if losses is not None else self.inputs.loss_counts()
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():

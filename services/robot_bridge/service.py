@@ -28,6 +28,7 @@ import zenoh
 from services.bus import messages as m
 from services.bus.clock import ManualClock, WallClock
 from services.bus.service import run_service
+from services.robot_bridge import checkpoint
 from services.robot_bridge.backend import BACKENDS, BackendOptions, BackendUnavailable, RobotBackend
 from services.robot_bridge.events import EventError, ScheduledEvent, check_event_objects, due, parse_event
 from services.robot_bridge.pacing import Pacer
@@ -139,7 +140,7 @@ class BridgeService:
 
     # -- surviving a restart ----------------------------------------------------------
 
-    def resume(self, saved: Any) -> None:
+    def resume(self, saved: checkpoint.SimCheckpoint) -> None:
         """Continue a checkpointed world (a SimCheckpoint) in a new process: robot at rest.
 
         Time goes on from the checkpoint by the wall time the bridge was away (at real
@@ -148,8 +149,6 @@ class BridgeService:
         happened already; the command that was running is reported stopped, since nothing
         executes it any more.
         """
-        from services.robot_bridge import checkpoint
-
         with self._lock:
             checkpoint.restore(self.backend, saved)
             away_s = max(0.0, (time.time_ns() - saved.wall_time_ns) / 1e9)
@@ -171,8 +170,6 @@ class BridgeService:
         now = time.monotonic()
         if not self._changed and not (self.backend.busy and now - self._saved_at >= CHECKPOINT_PERIOD_S):
             return
-        from services.robot_bridge import checkpoint
-
         try:
             checkpoint.save(self.checkpoint_path, checkpoint.capture(self.backend, self.now_ns(), time.time_ns()))
         except OSError as exc:
@@ -278,15 +275,13 @@ def prepare(args: argparse.Namespace) -> tuple[Scene | None, SimFaults | None, l
     return scene, faults, events
 
 
-def load_checkpoint(args: argparse.Namespace, scene: Scene | None) -> Any:
+def load_checkpoint(args: argparse.Namespace, scene: Scene | None) -> checkpoint.SimCheckpoint | None:
     """The checkpoint to resume from (None: start the scene afresh), or BridgeSetupError."""
     if not getattr(args, "state", None) or scene is None:
         return None
-    from services.robot_bridge.checkpoint import CheckpointError, load
-
     try:
-        return load(Path(args.state), scene)
-    except CheckpointError as exc:
+        return checkpoint.load(Path(args.state), scene)
+    except checkpoint.CheckpointError as exc:
         raise BridgeSetupError(str(exc)) from None
 
 
