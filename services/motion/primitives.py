@@ -542,7 +542,8 @@ def _check_start(step: _Step) -> None:
                           "boundary")
     lift_m, extension_m = step.arm
     if not st.within_limits(lift_m, extension_m, tol_m=START_TOLERANCE_M):
-        (lo_z, hi_z), (lo_d, hi_d) = st.joint_limits()["lift_m"], st.joint_limits()["extension_m"]
+        limits = st.joint_limits()
+        (lo_z, hi_z), (lo_d, hi_d) = limits["lift_m"], limits["extension_m"]
         raise StepFailure("start", f"the arm at lift {lift_m:.3f} m, extension {extension_m:.3f} m is outside "
                           f"its ranges (lift {lo_z}..{hi_z} m, extension {lo_d}..{hi_d} m)")
 

@@ -122,10 +122,8 @@ class Recording:
             raise ValueError("max_backlog_bytes must be > 0 and block_s >= 0")
         if isinstance(output, Path):
             output.parent.mkdir(parents=True, exist_ok=True)
-            self.path: Path | None = output
             raw: IO[bytes] = output.open("wb")
         else:
-            self.path = None
             raw = output
         self._file = _PositionTracker(raw)
         self.max_backlog_bytes = max_backlog_bytes
