@@ -304,7 +304,7 @@ def run_router_command(args: argparse.Namespace) -> int:
     """`tamp router`: a Zenoh router in this process until SIGINT/SIGTERM."""
     opts = options_from_args(args)
     try:
-        conf = router_config(opts.listen or [DEFAULT_ROUTER], opts)
+        conf = router_config(opts.listen, opts)
     except BusConfigError as exc:
         print(f"tamp router: {exc}", file=sys.stderr)
         return 2

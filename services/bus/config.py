@@ -21,7 +21,7 @@ class BusConfigError(ValueError):
     """A bus flag or config file is wrong; the message says which and why."""
 
 
-def _reason(exc: Exception) -> str:
+def zenoh_reason(exc: Exception) -> str:
     """zenoh's error text without its Rust source location, on one line."""
     text = str(exc).split(" at /", 1)[0]
     return " ".join(text.replace("\\n", " ").split())
@@ -68,7 +68,7 @@ def build_config(opts: BusOptions) -> zenoh.Config:
         try:
             conf = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError for bad JSON5
-            raise BusConfigError(f"--config {opts.config_file}: {_reason(exc)}") from None
+            raise BusConfigError(f"--config {opts.config_file}: {zenoh_reason(exc)}") from None
     else:
         conf = zenoh.Config()
         if opts.no_multicast_scouting:
@@ -83,7 +83,7 @@ def build_config(opts: BusOptions) -> zenoh.Config:
         if opts.listen:
             conf.insert_json5("listen/endpoints", json.dumps(opts.listen))
     except Exception as exc:
-        raise BusConfigError(f"bus flags: {_reason(exc)}") from None
+        raise BusConfigError(f"bus flags: {zenoh_reason(exc)}") from None
     for item in opts.cfg:
         key, sep, value = item.partition(":")
         if not sep or not key:
@@ -91,5 +91,5 @@ def build_config(opts: BusOptions) -> zenoh.Config:
         try:
             conf.insert_json5(key, value)
         except Exception as exc:
-            raise BusConfigError(f"--cfg {item!r}: {_reason(exc)}") from None
+            raise BusConfigError(f"--cfg {item!r}: {zenoh_reason(exc)}") from None
     return conf

@@ -12,13 +12,17 @@ from services.bus.config import DEFAULT_ROUTER, BusOptions, build_config
 
 
 def router_config(listen: list[str] | None = None, opts: BusOptions | None = None) -> zenoh.Config:
-    """Router-mode config listening on ``listen`` (default tcp/127.0.0.1:7447)."""
+    """Router-mode config listening on ``listen``.
+
+    Without ``listen``, a ``--config`` file's own listen and connect endpoints stand (the secure
+    profile's router.json5 says where it listens); without either, tcp/127.0.0.1:7447.
+    """
     opts = opts or BusOptions()
     opts.mode = "router"
-    opts.listen = listen or opts.listen or [DEFAULT_ROUTER]
+    opts.listen = listen or opts.listen or ([] if opts.config_file else [DEFAULT_ROUTER])
     conf = build_config(opts)
     # A router must not also connect to itself by default.
-    if not opts.connect:
+    if not opts.connect and not opts.config_file:
         conf.insert_json5("connect/endpoints", json.dumps([]))
     return conf
 

@@ -13,9 +13,11 @@ import threading
 import time
 from collections.abc import Callable
 
+import zenoh
+
 from services.bus import messages as m
 from services.bus.clock import Clock, FollowedClock
-from services.bus.config import BusConfigError, build_config, options_from_args
+from services.bus.config import BusConfigError, build_config, options_from_args, zenoh_reason
 from services.bus.session import Bus
 
 DROP_REPORT_PERIOD_S = 1.0
@@ -39,12 +41,16 @@ def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, th
 
     linger_s: keep the subscriptions open this long after the stop (the recorder uses it to
     catch messages still in flight when everything is stopped at once).
-    Returns the process exit code: 0 on a clean stop, 2 on bad bus flags.
+    Returns the process exit code: 0 on a clean stop, 2 on bad bus flags or a bus it cannot open
+    (no router at the endpoint, credentials or certificate refused).
     """
     try:
         bus = open_bus(service, args, clock=clock, follow_sim_clock=follow_sim_clock)
     except BusConfigError as exc:
         print(f"tamp {service}: {exc}", file=sys.stderr)
+        return 2
+    except zenoh.ZError as exc:
+        print(f"tamp {service}: cannot open the bus: {zenoh_reason(exc)}", file=sys.stderr)
         return 2
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

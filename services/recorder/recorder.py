@@ -325,9 +325,6 @@ def run_record(args: argparse.Namespace) -> int:
     print(f"tamp record: writing {out}", file=sys.stderr)
     try:
         code = run_service(SERVICE, args, setup, follow_sim_clock=False, linger_s=LINGER_S)
-    except zenoh.ZError as exc:
-        print(f"tamp record: cannot open the bus: {exc}", file=sys.stderr)
-        code = 2
     finally:
         stats = recording.close()
     print(f"tamp record: {out}: {stats.summary_line()}", file=sys.stderr)

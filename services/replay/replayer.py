@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from services.bus.config import BusConfigError
+from services.bus.config import BusConfigError, zenoh_reason
 from services.bus.messages import Header
 from services.bus.service import open_bus
 from services.bus.session import Bus, attachment_for
@@ -117,7 +117,7 @@ def run_replay(args: argparse.Namespace) -> int:
     try:
         bus = open_bus(SERVICE, args, follow_sim_clock=False)
     except (BusConfigError, zenoh.ZError) as exc:
-        print(f"tamp replay: cannot open the bus: {exc}", file=sys.stderr)
+        print(f"tamp replay: cannot open the bus: {zenoh_reason(exc)}", file=sys.stderr)
         return 2
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():

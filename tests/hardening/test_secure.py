@@ -250,3 +250,22 @@ def test_secure_profile_command_writes_a_deployable_profile_once(tmp_path: Path)
     assert prof.credentials_file.read_text() == passwords, "an existing profile is never overwritten"
     plain = tamp(str(tmp_path / "other"), "--endpoint", "tcp/127.0.0.1:7447")
     assert plain.returncode == 2 and "must be a tls/HOST:PORT endpoint" in plain.stderr
+
+
+def test_a_router_started_from_the_profiles_file_alone_listens_where_it_says(tmp_path: Path) -> None:
+    """`tamp router --config site/router.json5`, as the README's deployment section says, with no --listen."""
+    port = free_port()
+    site = tmp_path / "site"
+    made = subprocess.run([sys.executable, "-m", "services.cli", "secure-profile", str(site), "--endpoint",
+                           f"tls/127.0.0.1:{port}"], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert made.returncode == 0, made.stderr
+    router = subprocess.Popen([sys.executable, "-m", "services.cli", "router", "--config", str(site / "router.json5")],
+                              cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        wait_listening("127.0.0.1", port, TIMEOUT_S)
+        session = zenoh.open(zenoh.Config.from_file(str(site / "planner.json5")))
+        session.close()
+    finally:
+        router.terminate()
+        out, _ = router.communicate(timeout=10)
+    assert "7447" not in out, out
