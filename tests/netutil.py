@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import socket
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 from services.bench import free_port
+from services.bus.router import router_config, run_router
 
-__all__ = ["free_port", "wait_listening", "wait_until"]
+__all__ = ["free_port", "router_in_thread", "wait_listening", "wait_until"]
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02) -> None:
@@ -31,3 +34,19 @@ def wait_listening(host: str, port: int, timeout_s: float) -> None:
             return False
 
     wait_until(accepts, timeout_s, f"a listener on {host}:{port}", poll_s=0.05)
+
+
+@contextmanager
+def router_in_thread(timeout_s: float = 10.0) -> Iterator[str]:
+    """A real zenoh router on a free port, in a thread of this process; yields its endpoint once it listens."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    stop = threading.Event()
+    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
+    thread.start()
+    try:
+        wait_listening("127.0.0.1", port, timeout_s)
+        yield endpoint
+    finally:
+        stop.set()
+        thread.join(timeout=5)

@@ -15,7 +15,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 from pathlib import Path
 
 import msgspec
@@ -25,7 +24,6 @@ from hypothesis import strategies as st
 from mcap.writer import Writer
 
 from services.bus import messages as m
-from services.bus.router import router_config, run_router
 from services.bus.session import attachment_for
 from services.motion.primitives import plan_motion
 from services.motion.simulate import initial_world
@@ -35,7 +33,7 @@ from services.replay.verify import verify_messages
 from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.guard import no_hang
 from tests.fuzz.mutate import mutated_bytes
-from tests.netutil import free_port
+from tests.netutil import router_in_thread
 
 REPO = Path(__file__).resolve().parents[2]
 SETTINGS = settings(max_examples=100, deadline=None,
@@ -179,13 +177,9 @@ def _damaged_files(tmp_path: Path) -> dict[str, Path]:
 
 
 def test_tamp_replay_on_damaged_logs(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    router.start()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     unreadable = {"random.mcap", "empty.mcap"}
-    try:
+    with router_in_thread() as endpoint:
         for name, path in _damaged_files(tmp_path).items():
             modes = [["--rate", "0", "--wait-subscribers", "0", "-q", "-e", endpoint]]
             if name in ("truncated.mcap", "bit_flipped.mcap", "random.mcap"):
@@ -200,9 +194,6 @@ def test_tamp_replay_on_damaged_logs(tmp_path):
                 assert all(line.startswith("tamp replay") for line in lines), what
                 if name in unreadable:
                     assert proc.returncode == 2 and len(lines) == 1, what
-    finally:
-        stop.set()
-        router.join(timeout=5)
 
 
 def test_damaged_files_are_really_damaged(tmp_path):

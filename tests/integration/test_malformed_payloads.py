@@ -19,7 +19,6 @@ import json
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -33,13 +32,12 @@ import pytest
 
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
-from services.bus.router import router_config, run_router
 from services.bus.session import Bus
 from services.motion.simulate import initial_world
 from services.recorder.logfile import read_messages
 from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.malformed import accepted_oddities, refused_payloads
-from tests.netutil import free_port
+from tests.netutil import router_in_thread
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_SCENE = REPO / "scenes" / "soup_demo1.json"
@@ -62,14 +60,6 @@ SUBSCRIBED: dict[str, set[str]] = {
 
 BROKEN_ATTACHMENTS = (b"\xff\xfe not utf-8", b"fuzzer\x1f-1\x1f-5", None)
 """Attachments the recorder cannot use (undecodable, negative seq and stamp, none at all)."""
-
-
-def _listening(port: int) -> bool:
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-            return True
-    except OSError:
-        return False
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:
@@ -162,12 +152,11 @@ def _stop(proc: subprocess.Popen) -> int:
 
 @pytest.fixture
 def system(tmp_path: Path) -> Iterator[System]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    router.start()
-    port = int(endpoint.rsplit(":", 1)[1])
-    assert wait_for(lambda: _listening(port), 10.0), f"router not listening on {endpoint}"
+    with router_in_thread() as endpoint:
+        yield from _system_on(endpoint, tmp_path)
+
+
+def _system_on(endpoint: str, tmp_path: Path) -> Iterator[System]:
     scene = str(_goal_holds_scene(tmp_path))
     log_path = tmp_path / "episode.mcap"
     argvs = {
@@ -199,8 +188,6 @@ def system(tmp_path: Path) -> Iterator[System]:
         for name in reversed(SERVICES):
             if name in procs:
                 _stop(procs[name])
-        stop.set()
-        router.join(timeout=5)
 
 
 # -- well-formed but semantically wrong inputs ---------------------------------------------------

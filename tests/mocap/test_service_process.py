@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -20,20 +19,14 @@ import pytest
 from services.bus import messages as m
 from services.bus.clock import ManualClock
 from services.bus.config import BusOptions, build_config
-from services.bus.router import router_config, run_router
 from services.bus.session import Bus
 from services.mocap.natnet_emulator import EmulatorOptions, NatNetEmulator, script_from_struct
 from services.mocap.sim_source import NS_PER_S
 from tests.mocap.scenes import LADLE_IN_POT, demo2
 from tests.mocap.test_natnet import SCRIPT
+from tests.netutil import router_in_thread
 
 TIMEOUT_S = 20.0
-
-
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Collector:
@@ -55,13 +48,8 @@ class Collector:
 
 @pytest.fixture
 def router():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    stop = threading.Event()
-    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    thread.start()
-    yield endpoint
-    stop.set()
-    thread.join(5)
+    with router_in_thread() as endpoint:
+        yield endpoint
 
 
 @pytest.fixture

@@ -4,48 +4,27 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
 
 from services.bus import messages as m
 from services.bus.clock import ManualClock
 from services.bus.config import BusOptions, build_config
-from services.bus.router import router_config, run_router
 from services.bus.session import Bus
 from services.motion.primitives import plan_motion
 from tests.motion.worlds import box, request, world
+from tests.netutil import router_in_thread
 
 TIMEOUT_S = 20.0
 
 
-def free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def router():
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    stop = threading.Event()
-    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    thread.start()
-    port = int(endpoint.rsplit(":", 1)[1])
-    deadline = time.monotonic() + 10
-    while time.monotonic() < deadline:  # wait until the router listens (a condition, not a fixed sleep)
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            break
-        except OSError:
-            stop.wait(0.05)
-    yield endpoint
-    stop.set()
-    thread.join(5)
+    with router_in_thread() as endpoint:
+        yield endpoint
 
 
 def stop_process(proc: subprocess.Popen) -> str:

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -15,9 +14,8 @@ from pathlib import Path
 import zenoh
 
 from services.bus.config import BusOptions, build_config
-from services.bus.router import router_config, run_router
 from services.bus.session import Bus
-from tests.netutil import free_port
+from tests.netutil import router_in_thread
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -25,16 +23,9 @@ REPO = Path(__file__).resolve().parents[2]
 @contextmanager
 def router() -> Iterator[str]:
     """A zenoh router on a free port, in a thread; yields its endpoint once it answers."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stop = threading.Event()
-    thread = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    thread.start()
-    try:
+    with router_in_thread(timeout_s=20.0) as endpoint:
         assert wait_until(lambda: _answers(endpoint), timeout_s=20.0), "router did not come up"
         yield endpoint
-    finally:
-        stop.set()
-        thread.join(timeout=5)
 
 
 def _answers(endpoint: str) -> bool:

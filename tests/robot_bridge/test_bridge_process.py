@@ -15,9 +15,8 @@ import pytest
 
 from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
-from services.bus.router import router_config, run_router
 from services.bus.session import Bus
-from tests.netutil import free_port
+from tests.netutil import router_in_thread
 from tests.robot_bridge.fixtures import REPO, kitchen_dict
 
 
@@ -62,10 +61,11 @@ class Probe:
 
 @pytest.fixture
 def bridge(tmp_path):
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    stop = threading.Event()
-    router = threading.Thread(target=run_router, args=(router_config([endpoint]), stop), daemon=True)
-    router.start()
+    with router_in_thread() as endpoint:
+        yield from _bridge_on(endpoint, tmp_path)
+
+
+def _bridge_on(endpoint: str, tmp_path):
     scene = tmp_path / "kitchen.json"
     scene.write_text(json.dumps(kitchen_dict()))
     argv = [sys.executable, "-m", "services.cli", "bridge", "--scene", str(scene), "--speed", "4",
@@ -88,8 +88,6 @@ def bridge(tmp_path):
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
-        stop.set()
-        router.join(timeout=5)
 
 
 def test_trajectory_succeeds_and_state_comes_every_tick(bridge):
