@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import signal
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -11,7 +13,7 @@ from contextlib import contextmanager
 from services.bench import free_port
 from services.bus.router import router_config, run_router
 
-__all__ = ["free_port", "router_in_thread", "wait_listening", "wait_until"]
+__all__ = ["free_port", "router_in_thread", "stop_process", "wait_listening", "wait_until"]
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02) -> None:
@@ -50,3 +52,15 @@ def router_in_thread(timeout_s: float = 10.0) -> Iterator[str]:
     finally:
         stop.set()
         thread.join(timeout=5)
+
+
+def stop_process(proc: subprocess.Popen) -> str:
+    """SIGINT a service as a user's Ctrl-C would (kill it if it does not stop); its stderr."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.stderr.read() if proc.stderr else ""

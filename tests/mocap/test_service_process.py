@@ -7,7 +7,6 @@ liveliness and on messages, with timeouts.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -24,7 +23,7 @@ from services.mocap.natnet_emulator import EmulatorOptions, NatNetEmulator, scri
 from services.mocap.sim_source import NS_PER_S
 from tests.mocap.scenes import LADLE_IN_POT, demo2
 from tests.mocap.test_natnet import SCRIPT
-from tests.netutil import router_in_thread
+from tests.netutil import router_in_thread, stop_process
 
 TIMEOUT_S = 20.0
 
@@ -62,17 +61,6 @@ def scene_file(tmp_path):
 def start_mocap(endpoint: str, *flags: str) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "services.cli", "mocap", "-e", endpoint, *flags]
     return subprocess.Popen(cmd, cwd=os.getcwd(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def stop_process(proc: subprocess.Popen) -> str:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-    return proc.stderr.read() if proc.stderr else ""
 
 
 def truth(stamp_ns: int) -> m.SimTruth:

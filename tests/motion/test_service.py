@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -16,7 +15,7 @@ from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
 from services.motion.primitives import plan_motion
 from tests.motion.worlds import box, request, world
-from tests.netutil import router_in_thread
+from tests.netutil import router_in_thread, stop_process
 
 TIMEOUT_S = 20.0
 
@@ -25,17 +24,6 @@ TIMEOUT_S = 20.0
 def router():
     with router_in_thread() as endpoint:
         yield endpoint
-
-
-def stop_process(proc: subprocess.Popen) -> str:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-    return proc.stderr.read() if proc.stderr else ""
 
 
 def test_motion_process_answers_requests_in_order(router):
