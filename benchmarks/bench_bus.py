@@ -26,10 +26,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import zenoh  # noqa: E402
 
 from services.bench import free_port, report, standalone_arguments
-from services.bus import messages as m  # noqa: E402
 from services.bus.config import BusOptions, build_config  # noqa: E402
 from services.bus.router import router_config, run_router  # noqa: E402
 from services.bus.session import Bus  # noqa: E402
+from services.kernel import messages as m  # noqa: E402
 
 PING = "tamp/bench/ping"
 PONG = "tamp/bench/pong"

@@ -29,14 +29,15 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from services.bench import report, standalone_arguments  # noqa: E402
-from services.bus import messages as m  # noqa: E402
+from services.kernel import messages as m  # noqa: E402
+from services.kernel.scene_loader import load_scene, scene_from_dict  # noqa: E402
+from services.kernel.step import Step  # noqa: E402
+from services.kernel.stretch import gripper_position  # noqa: E402
 from services.motion import arm as arm_module  # noqa: E402
 from services.motion.arm import arm_waypoints  # noqa: E402
-from services.motion.primitives import plan_motion  # noqa: E402
-from services.motion.simulate import apply_motion, initial_world  # noqa: E402
-from services.motion.stretch import gripper_position  # noqa: E402
+from services.motion.motion_planner import plan_motion  # noqa: E402
 from services.motion.world_model import cached_world, clear_cache  # noqa: E402
-from services.scene.load import load_scene, scene_from_dict, scene_to_dict  # noqa: E402
+from services.planner.sim_state import SimState  # noqa: E402
 
 DEMOS = {
     "demo1": (
@@ -122,13 +123,16 @@ def _row(name: str, value: float, baseline: float | None, unit: str = "ms") -> d
 
 
 def _chain(world: m.MotionWorld, steps: list[str]) -> list[m.MotionReply]:
+    """Each step planned from the world the previous ones leave, as the feasibility loop does."""
     replies = []
-    for i, step in enumerate(steps):
+    sim = SimState.from_world(world)
+    for i, step in enumerate(map(Step.parse, steps)):
         reply = plan_motion(
             m.MotionRequest(request_id=str(i), step=step, mode="simulate", seed=i, world=world)
         )
         replies.append(reply)
-        world = apply_motion(world, reply)
+        sim.apply(step, reply)
+        world = sim.to_motion_world(world.scene)
     return replies
 
 
@@ -140,7 +144,7 @@ def _arm_call(reply: m.MotionReply) -> Callable[[], Any]:
     goal = gripper_position(end, reply.end_arm.lift_m, reply.end_arm.extension_m)
     start = reply.trajectory.pre_arm[-1] if reply.trajectory.pre_arm else (req.world.arm.lift_m, 0.0)
     base = m.BaseState(end.x, end.y, req.world.robot.theta)
-    target = req.step.split()[3]
+    target = req.step.target
     world = req.world
     return lambda: arm_waypoints(
         base, np.zeros(3), goal, cached_world(world).collision, "reach", start_arm=start, target=target
@@ -182,9 +186,10 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
         path = ROOT / "scenes" / fname
         if path.exists():
             scene = load_scene(path)
-            worlds[label] = (initial_world(scene_to_dict(scene), scene), steps)
+            worlds[label] = (SimState.initial(scene).to_motion_world(scene), steps)
     gen = scene_from_dict(generated_scene(30), source="generated30")
-    worlds["30 obstacles"] = (initial_world(scene_to_dict(gen), gen), ["gofromto idle loc1 cup loc1"])
+    worlds["30 obstacles"] = (SimState.initial(gen).to_motion_world(gen),
+                              ["gofromto idle loc1 cup loc1"])
 
     for label, (world, steps) in worlds.items():
         first = _chain(world, steps[:1])[0]

@@ -26,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from services.bench import report, standalone_arguments  # noqa: E402
+from services.kernel.scene_loader import load_scene, scene_from_dict  # noqa: E402
 from services.planner.pddl import domain_pddl, problem_pddl  # noqa: E402
 from services.planner.solver import WarmSolver, solve_cold_cli  # noqa: E402
-from services.scene.load import load_scene, scene_from_dict  # noqa: E402
 
 KINDS = ("liquid", "powder", "water", "sauce")
 

@@ -4,7 +4,7 @@ One process publishes N small messages as fast as it can over Zenoh, through a
 router, into a real `tamp record` process; the file is then counted. The
 baseline writes the same payloads with mcap's Writer in-process (no bus, no
 validation), so the ratio says what the bus and the recorder's checks cost.
-Target: >= 20,000 msg/s with no message lost.
+Target: >= 40,000 msg/s with no message lost (issue 16).
 
     python benchmarks/bench_recorder.py [--quick] [--json PATH]
 """
@@ -26,14 +26,14 @@ from pathlib import Path
 from mcap.writer import CompressionType, Writer
 
 from services.bench import free_port, report, standalone_arguments
-from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.router import router_config, run_router
 from services.bus.session import Bus
+from services.kernel import messages as m
 from services.recorder.logfile import LogReader
 
 REPO = Path(__file__).resolve().parents[1]
-TARGET_MSG_S = 20_000
+TARGET_MSG_S = 40_000
 MARKER = "bench-end"
 KEY = m.log_key("bench")
 
@@ -93,11 +93,65 @@ def _wait_for_router(endpoint: str, timeout_s: float = 20.0) -> None:
             time.sleep(0.05)
 
 
-def _holds_marker(path: Path) -> bool:
-    try:
-        return any(MARKER.encode() in x.data for x in LogReader(path).messages() if x.topic == KEY)
-    except Exception:  # the file is being written; try again
-        return False
+class MarkerWatch:
+    """Whether the marker has reached the file, reading only what was appended since the last look.
+
+    The recorder closes a chunk every half second; reading the whole file each time (tens of
+    thousands of messages, decompressed) took the benchmark a second or two of CPU on the same two
+    cores as the recorder it measures. Here each complete MCAP record is read once: a chunk is
+    decompressed and searched for the marker's bytes, a message record searched as it is.
+    """
+
+    MAGIC = b"\x89MCAP0\r\n"
+    CHUNK, MESSAGE = 0x06, 0x05
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.offset = len(self.MAGIC)
+        self.seen = False
+
+    def __call__(self) -> bool:
+        if self.seen:
+            return True
+        try:
+            with self.path.open("rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+        except FileNotFoundError:
+            return False
+        at = 0
+        while len(data) - at >= 9:
+            opcode, length = data[at], int.from_bytes(data[at + 1:at + 9], "little")
+            end = at + 9 + length
+            if end > len(data):
+                break  # being written: look again next time from this record
+            content = data[at + 9:end]
+            if opcode == self.CHUNK:
+                content = self._chunk_records(content)
+            if opcode in (self.CHUNK, self.MESSAGE) and MARKER.encode() in content:
+                self.seen = True
+            at = end
+        self.offset += at
+        return self.seen
+
+    @staticmethod
+    def _chunk_records(content: bytes) -> bytes:
+        """The records of a chunk: after start, end, uncompressed size and crc, the compression, the records."""
+        at = 8 + 8 + 8 + 4
+        name_len = int.from_bytes(content[at:at + 4], "little")
+        compression = content[at + 4:at + 4 + name_len].decode()
+        at += 4 + name_len
+        size = int.from_bytes(content[at:at + 8], "little")
+        records = content[at + 8:at + 8 + size]
+        if compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.decompress(records)
+        if compression == "zstd":
+            import zstandard
+
+            return zstandard.ZstdDecompressor().decompress(records)
+        return records
 
 
 def recorder_rate(n: int) -> dict[str, float]:
@@ -120,7 +174,8 @@ def recorder_rate(n: int) -> dict[str, float]:
                 raise RuntimeError(f"publisher failed: {pub.stderr}")
             start_ns = int(pub.stdout.split()[-1])
             deadline = time.monotonic() + 120
-            while not _holds_marker(out) and time.monotonic() < deadline:
+            holds_marker = MarkerWatch(out)
+            while not holds_marker() and time.monotonic() < deadline:
                 time.sleep(0.1)
             seen_ns = time.time_ns()
         finally:

@@ -50,9 +50,9 @@ from typing import IO, Any
 from mcap.reader import make_reader
 
 from services.bench import free_port, report, standalone_arguments
-from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus, parse_attachment
+from services.kernel import messages as m
 from services.recorder.logfile import LogReader
 
 REPO = Path(__file__).resolve().parents[1]

@@ -23,14 +23,18 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from services.kernel.errors import TampError
+
 # name -> file in benchmarks/, in the order they run (cheap first).
 BENCHMARKS: dict[str, str] = {
     "planning": "bench_planning.py",
     "bus": "bench_bus.py",
     "motion": "bench_motion.py",
+    "contact": "bench_contact.py",
     "recorder": "bench_recorder.py",
     "soak": "bench_soak.py",
     "episode": "bench_episode.py",
+    "corpus": "bench_corpus.py",
 }
 ROW_KEYS = ("benchmark", "name", "value", "unit", "baseline", "ratio")
 
@@ -42,7 +46,7 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-class BenchError(RuntimeError):
+class BenchError(TampError):
     """The benchmarks cannot be found or loaded; the message says which and where."""
 
 

@@ -1,8 +1,15 @@
 """The `tamp` command: one sub-command per service and tool.
 
 Each package contributes its sub-commands through a ``command`` module with a
-``register(subparsers)`` function; this table is the only list of them, so the
-CLI and the code cannot drift.
+``register(subparsers)`` function; `COMMANDS` is the only list of them, so the
+CLI and the code cannot drift (tests/test_cli.py checks that every module
+registers exactly the commands listed for it).
+
+Only the module of the sub-command being run is imported: `tamp up` starts six
+processes, and importing every command module (the motion planner's trimesh,
+FCL and scipy, the translator of Fast Downward) cost each of them about a
+second of CPU before it could even open its bus, the router and the recorder
+included.
 """
 
 from __future__ import annotations
@@ -12,39 +19,55 @@ import importlib
 import logging
 import sys
 
-COMMAND_MODULES = (
-    "services.planner.command",   # plan
-    "services.planner.service",   # planner
-    "services.motion.command",    # motion
-    "services.robot_bridge.command",  # bridge
-    "services.mocap.command",     # mocap, natnet-emulator
-    "services.recorder.command",  # record
-    "services.replay.command",    # replay, view
-    "services.launcher",          # up, router
-    "services.bench",             # bench
-    "services.bus.secure_command",  # secure-profile
-)
+from services.kernel.errors import InputError
+
+COMMANDS: dict[str, str] = {
+    "plan": "services.planner.command",
+    "planner": "services.planner.service",
+    "motion": "services.motion.service",
+    "bridge": "services.robot_bridge.command",
+    "mocap": "services.mocap.command",
+    "natnet-emulator": "services.mocap.command",
+    "record": "services.recorder.command",
+    "replay": "services.replay.command",
+    "view": "services.replay.command",
+    "foxglove": "services.replay.command",
+    "audit": "services.replay.command",
+    "up": "services.launcher",
+    "router": "services.launcher",
+    "bench": "services.bench",
+    "corpus": "services.corpus.command",
+    "secure-profile": "services.bus.secure_command",
+}
+"""Sub-command -> the module whose ``register`` adds it."""
+
+COMMAND_MODULES = tuple(dict.fromkeys(COMMANDS.values()))
+"""Every command module, in the order `tamp --help` lists them."""
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser (modules not yet present are left out)."""
+def _wanted_command(argv: list[str]) -> str | None:
+    """The sub-command argv names (the first word that is not an option), if it is a known one."""
+    for word in argv:
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
+    """The argument parser: only the module of the sub-command in ``argv``, else every module (help, errors)."""
     parser = argparse.ArgumentParser(prog="tamp", description="Affordance-based TAMP runtime for the Stretch")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue
-            raise
-        module.register(sub)
+    wanted = _wanted_command(argv) if argv is not None else None
+    for name in (COMMANDS[wanted],) if wanted else COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the console script; returns the exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser(argv)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
@@ -53,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args))
+    except InputError as exc:  # a user's file, flag or log is wrong: one line, no traceback
+        print(f"tamp {args.command}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         return 130
 

@@ -2,11 +2,15 @@
 
 `tamp up SCENE` starts a Zenoh router (zenoh-python in router mode), then the
 recorder, mocap, motion, robot bridge and planner, each as its own process
-connected to the router; it waits for each one's liveliness token before
-starting the next (so the recorder hears everything), follows the episode on
-tamp/episode/status, and stops everything when the episode ends.
+connected to the router; it waits for the recorder's liveliness token before
+starting the others (so the recorder hears everything), starts those together
+and waits for all their tokens, follows the episode on
+tamp/episode/status, and stops everything when the episode ends. With ``--view`` (or
+``--view-save OUT.rrd``) it first starts `tamp view --live` on the same bus, so the Rerun
+view shows the episode from its first message.
 
-Exit codes: 0 the goal holds at the end, 1 infeasible or failed, 2 bad input.
+Exit codes: 0 the goal holds at the end, 1 infeasible or failed, or the robot collided
+(tamp/sim/collision) even if a replan then reached the goal, 2 bad input.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
-from services.bus import messages as m
 from services.bus.config import (
     DEFAULT_ROUTER,
     BusConfigError,
@@ -35,14 +38,26 @@ from services.bus.config import (
 from services.bus.router import router_config, run_router
 from services.bus.secure import SecureProfile, run_with_profile
 from services.bus.session import Bus
+from services.kernel import messages as m
+from services.kernel.errors import TampError
+from services.kernel.scene_loader import load_scene
+from services.planner.feasibility import DEFAULT_MODE, MODES
+from services.robot_bridge.events import check_event_objects, parse_event
 
 TERMINAL_STATES = ("succeeded", "failed", "infeasible")
+_PRINT_LOCK = threading.Lock()
+"""Status and collision lines come from different bus callback threads: one line at a time."""
+
+
+def _say(line: str) -> None:
+    with _PRINT_LOCK:
+        print(f"tamp up: {line}", flush=True)
 SERVICE_ORDER = ("recorder", "mocap", "motion", "bridge", "planner")
 START_TIMEOUT_S = 60.0
 STOP_TIMEOUT_S = 15.0
 
 
-class LaunchError(RuntimeError):
+class LaunchError(TampError):
     """Something the launcher needed did not happen; the message says what."""
 
 
@@ -91,11 +106,45 @@ class EpisodeWatch:
     status: m.EpisodeStatus | None = None
     done: threading.Event = field(default_factory=threading.Event)
     last_line: str = ""
+    collisions: list[m.Collision] = field(default_factory=list)
 
     def on_status(self, msg: m.EpisodeStatus) -> None:
         self.status = msg
         if msg.state in TERMINAL_STATES:
             self.done.set()
+
+    def on_collision(self, msg: m.Collision) -> None:
+        self.collisions.append(msg)
+        _say(describe_collision(msg))
+
+    def collision_count(self) -> int:
+        """What the simulator reported, as heard here or as the planner counted it (whichever heard more)."""
+        return max(len(self.collisions), self.status.collisions if self.status is not None else 0)
+
+
+def describe_collision(msg: m.Collision) -> str:
+    """One line on a collision: when, which part, what, how deep, where, which command it stopped."""
+    part = f"{msg.link} (held)" if msg.held else msg.link
+    where = "({:.3f}, {:.3f}, {:.3f})".format(*msg.position)
+    stopped = f" (stopped {msg.command_id})" if msg.command_id else ""
+    return (f"collision at {msg.header.stamp_ns / 1e9:.2f} s: {part} with {msg.object}, depth "
+            f"{msg.depth_m * 1000:.1f} mm at {where}{stopped}")
+
+
+def verdict(watch: EpisodeWatch, log_path: Path) -> tuple[int, list[str]]:
+    """The exit code of a finished episode and its last lines: a collision fails it even if the goal holds."""
+    status = watch.status
+    assert status is not None
+    lines = []
+    collided = watch.collision_count()
+    if collided:
+        first = f" (first: {describe_collision(watch.collisions[0])})" if watch.collisions else ""
+        lines.append(f"the robot collided {collided} time{'s' if collided > 1 else ''}{first}")
+    if status.state == "succeeded" and status.goal_holds:
+        lines.append(f"goal holds{', but the episode had a collision' if collided else ''}; log {log_path}")
+        return (1 if collided else 0), lines
+    lines.append(f"episode {status.state}: {status.reason}; log {log_path}")
+    return 1, lines
 
 
 def _tamp(*args: str) -> list[str]:
@@ -169,15 +218,29 @@ def service_argvs(args: argparse.Namespace, scene_path: str, scene_name: str, lo
     }
 
 
+def view_argv(args: argparse.Namespace, endpoint: str, profile: SecureProfile | None) -> list[str] | None:
+    """`tamp view --live` for `tamp up --view` / `--view-save OUT.rrd` (None: no view asked for)."""
+    if not (args.view or args.view_save):
+        return None
+    output = ["--save", args.view_save] if args.view_save else []
+    config = ["--config", str(profile.client_config("view"))] if profile else []
+    return _tamp("view", "--live", "--connect", endpoint, *output, *config)
+
+
 def _progress(watch: EpisodeWatch, msg: m.EpisodeStatus) -> None:
-    """One line per change of what the episode does."""
+    """One line per change of what the episode does, and one per deadline met or missed."""
+    before = {(d.literal, d.state) for d in watch.status.deadlines} if watch.status is not None else set()
+    for d in msg.deadlines:
+        if d.state != "pending" and (d.literal, d.state) not in before:
+            at = f" at step {d.met_at_step}, {d.met_at_s:.1f} s of execution" if d.state == "met" else ""
+            _say(f"deadline {d.literal} {d.state}{at}")
     if msg.state == "executing" and msg.step_index >= 0:
         line = f"[{msg.step_index + 1}/{len(msg.plan)}] {msg.step}"
     else:
         line = f"{msg.state}" + (f": {msg.reason}" if msg.reason else "")
     if line != watch.last_line:
         watch.last_line = line
-        print(f"tamp up: {line}", flush=True)
+        _say(line)
 
 
 def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) -> int:
@@ -185,39 +248,28 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
     if profile is None and (getattr(args, "secure", False) or getattr(args, "secure_dir", None)):
         # --secure: TLS, a user per service and deny-by-default ACL (services/bus/secure.py).
         return run_with_profile(args.secure_dir, args.listen, lambda prof: run_episode(args, prof))
-    from services.scene.load import SceneError, load_scene
-
-    try:
-        scene = load_scene(args.scene)
-    except SceneError as exc:
-        print(f"tamp up: {exc}", file=sys.stderr)
-        return 2
-    from services.robot_bridge.events import EventError, check_event_objects, parse_event
-
-    try:
-        check_event_objects([parse_event(text) for text in args.event], {o.name for o in scene.objects})
-    except EventError as exc:
-        print(f"tamp up: {exc}", file=sys.stderr)
-        return 2
+    scene = load_scene(args.scene)  # a bad scene or --event is an InputError: `tamp` prints it, exit 2
+    check_event_objects([parse_event(text) for text in args.event], {o.name for o in scene.objects})
     endpoint = profile.endpoint if profile else (args.listen or DEFAULT_ROUTER)
+    if args.view and not args.view_save and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        print("tamp up: --view: no display to open the Rerun viewer on; use --view-save OUT.rrd", file=sys.stderr)
+        return 2
     if not _port_free(endpoint):
         print(f"tamp up: --listen {endpoint}: the address is in use (another router running?)", file=sys.stderr)
         return 2
     log_path = Path(args.log) if args.log else _default_log(scene.name)
-    log_path.parent.mkdir(parents=True, exist_ok=True)
-    proc_log_dir = log_path.parent / f"{log_path.stem}.services"
-    proc_log_dir.mkdir(parents=True, exist_ok=True)
-    bridge_state_path(log_path).unlink(missing_ok=True)  # a new episode starts the scene afresh
-
+    proc_log_dir = _prepare_log_dir(log_path)
     router = Child("router", _tamp("router", "--listen", endpoint,
                                    *(["--config", str(profile.router_config)] if profile else [])))
     argvs = service_argvs(args, str(Path(args.scene).resolve()), scene.name, log_path, endpoint)
     if profile:
         argvs = {name: [*argv, "--config", str(profile.client_config(name))] for name, argv in argvs.items()}
     children = [Child(name, argvs[name]) for name in SERVICE_ORDER]
+    viewer = view_argv(args, endpoint, profile)
+    if viewer is not None:  # first, so it hears the whole episode (it could join later: it catches up)
+        children.insert(0, Child("view", viewer))
     watch = EpisodeWatch()
     bus: Bus | None = None
-    code = 1
     try:
         router.start(proc_log_dir)
         _wait_port(endpoint, START_TIMEOUT_S, router)
@@ -230,44 +282,15 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
             watch.on_status(msg)
 
         bus.subscribe(m.EPISODE_STATUS, on_status)
-        for child in children:
-            child.start(proc_log_dir)
-            deadline = time.monotonic() + START_TIMEOUT_S
-            while bus.wait_for_services({child.name}, 0.5):
-                if not child.alive():
-                    rc = child.proc.returncode if child.proc else None
-                    print(f"tamp up: {child.name} exited at start (code {rc}):\n{child.tail()}", file=sys.stderr)
-                    return 2 if rc == 2 else 1
-                if time.monotonic() > deadline:
-                    raise LaunchError(f"{child.name} did not come up within {START_TIMEOUT_S:.0f} s")
-            print(f"tamp up: {child.name} up (pid {child.proc.pid})", flush=True)
-        deadline = time.monotonic() + args.timeout
-        restarts = 0
-        while not watch.done.wait(0.2):
-            if not router.alive() and restarts < args.restart:
-                restarts += 1
-                _restart(router, proc_log_dir, restarts)
-            dead = [c for c in children if not c.alive()]
-            if dead and restarts < args.restart:
-                for child in dead:
-                    restarts += 1
-                    _restart(child, proc_log_dir, restarts)
-                continue
-            if dead:
-                names = ", ".join(f"{c.name} (code {c.proc.returncode})" for c in dead)
-                print(f"tamp up: service died: {names}\n{dead[0].tail()}", file=sys.stderr)
-                return 1
-            if time.monotonic() > deadline:
-                print(f"tamp up: episode did not finish within {args.timeout:.0f} s", file=sys.stderr)
-                return 1
-        status = watch.status
-        assert status is not None
-        if status.state == "succeeded" and status.goal_holds:
-            print(f"tamp up: goal holds; log {log_path}", flush=True)
-            code = 0
-        else:
-            print(f"tamp up: episode {status.state}: {status.reason}; log {log_path}", flush=True)
-            code = 1
+        bus.subscribe(m.SIM_COLLISION, watch.on_collision)
+        failed = _start_in_order(children, bus, proc_log_dir)
+        if failed is None:
+            failed = _supervise(router, children, watch, args, proc_log_dir)
+        if failed is not None:
+            return failed
+        code, lines = verdict(watch, log_path)
+        for line in lines:
+            _say(line)
         return code
     except LaunchError as exc:
         print(f"tamp up: {exc}", file=sys.stderr)
@@ -275,14 +298,100 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
     finally:
         if bus is not None:
             bus.close()
-        # Stop producers first and the recorder last so the log holds everything.
-        for child in reversed(children):
-            if child.name != "recorder":
-                child.stop()
-        for child in children:
-            if child.name == "recorder":
-                child.stop()
-        router.stop()
+        _stop_all(router, children)
+
+
+def _prepare_log_dir(log_path: Path) -> Path:
+    """The log's folder and LOG.services/ for each service's output; a new episode starts the scene afresh."""
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    proc_log_dir = log_path.parent / f"{log_path.stem}.services"
+    proc_log_dir.mkdir(parents=True, exist_ok=True)
+    bridge_state_path(log_path).unlink(missing_ok=True)
+    return proc_log_dir
+
+
+LISTENERS = ("view", "recorder")
+"""Started first, one after the other: each is up before anything it must hear is started."""
+
+
+def _start_in_order(children: list[Child], bus: Bus, proc_log_dir: Path) -> int | None:
+    """Start the listeners one by one, then every other service at once; an exit code if one fails.
+
+    A listener (the live view, the recorder) is waited for before the next process starts, so
+    it hears everything. The producers do not need each other to start (the planner waits for
+    the services it needs, the bridge and mocap for nobody): they start together, so their
+    imports and set-up overlap instead of adding up.
+    """
+    listeners = [c for c in children if c.name in LISTENERS]
+    producers = [c for c in children if c.name not in LISTENERS]
+    for child in listeners:
+        failed = _start_and_wait([child], bus, proc_log_dir)
+        if failed is not None:
+            return failed
+    return _start_and_wait(producers, bus, proc_log_dir) if producers else None
+
+
+def _start_and_wait(children: list[Child], bus: Bus, proc_log_dir: Path) -> int | None:
+    """Start the children and wait until each one's liveliness token is there (in any order)."""
+    for child in children:
+        child.start(proc_log_dir)
+    waiting = list(children)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while waiting:
+        missing = bus.wait_for_services({c.name for c in waiting}, 0.5)
+        for child in [c for c in waiting if c.name not in missing]:
+            waiting.remove(child)
+            print(f"tamp up: {child.name} up (pid {child.proc.pid})", flush=True)
+        for child in waiting:
+            if not child.alive():
+                rc = child.proc.returncode if child.proc else None
+                print(f"tamp up: {child.name} exited at start (code {rc}):\n{child.tail()}", file=sys.stderr)
+                return 2 if rc == 2 else 1
+        if waiting and time.monotonic() > deadline:
+            raise LaunchError(f"{', '.join(c.name for c in waiting)} did not come up within {START_TIMEOUT_S:.0f} s")
+    return None
+
+
+def _supervise(router: Child, children: list[Child], watch: EpisodeWatch, args: argparse.Namespace,
+               proc_log_dir: Path) -> int | None:
+    """Follow the episode to its end, restarting dead services (--restart N); an exit code if it cannot end."""
+    deadline = time.monotonic() + args.timeout
+    restarts = 0
+    while not watch.done.wait(0.2):
+        if not router.alive() and restarts < args.restart:
+            restarts += 1
+            _restart(router, proc_log_dir, restarts)
+        if any(c.name == "view" and not c.alive() for c in children):
+            # watching is not part of the episode: it goes on without the view
+            view = next(c for c in children if c.name == "view")
+            children.remove(view)
+            _say(f"the live view ended (code {view.proc.returncode}); the episode goes on\n{view.tail(3)}")
+        dead = [c for c in children if not c.alive()]
+        if dead and restarts < args.restart:
+            for child in dead:
+                restarts += 1
+                _restart(child, proc_log_dir, restarts)
+            continue
+        if dead:
+            names = ", ".join(f"{c.name} (code {c.proc.returncode})" for c in dead)
+            print(f"tamp up: service died: {names}\n{dead[0].tail()}", file=sys.stderr)
+            return 1
+        if time.monotonic() > deadline:
+            print(f"tamp up: episode did not finish within {args.timeout:.0f} s", file=sys.stderr)
+            return 1
+    return None
+
+
+def _stop_all(router: Child, children: list[Child]) -> None:
+    """Stop producers first and the listeners (recorder, view) last so the log holds everything, then the router."""
+    listeners = ("recorder", "view")
+    for child in reversed(children):
+        if child.name not in listeners:
+            child.stop()
+    for child in children:
+        if child.name in listeners:
+            child.stop()
+    router.stop()
 
 
 def _restart(child: Child, log_dir: Path, count: int) -> None:
@@ -326,12 +435,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--event", action="append", default=[], metavar="T:KIND:ARGS",
                     help="inject a world change at sim time T s: move:OBJ:x,y,z, remove:OBJ, spill:OBJ, "
                          "grip_fail:OBJ (repeatable)")
-    up.add_argument("--feasibility", choices=("paper", "state_aware"), default="paper",
-                    help="feasibility feedback mode of the planner")
+    up.add_argument("--feasibility", choices=MODES, default=DEFAULT_MODE,
+                    help=f"feasibility feedback mode of the planner (default {DEFAULT_MODE})")
     up.add_argument("--seed", type=int, default=0, help="seed of the motion planner's sampling")
     up.add_argument("--timeout", type=float, default=600.0, help="wall-clock limit of the episode (s)")
     up.add_argument("--restart", type=int, default=0, metavar="N",
                     help="restart services that die, up to N times in all (default 0: a death ends the episode)")
+    up.add_argument("--view", action="store_true",
+                    help="watch the episode live in Rerun (tamp view --live on the episode's bus; needs a display)")
+    up.add_argument("--view-save", metavar="OUT.rrd",
+                    help="the live Rerun view written to OUT.rrd instead of shown (implies --view)")
     up.add_argument("--secure", action="store_true",
                     help="TLS, a user/password per service and deny-by-default access control "
                          "(throw-away credentials unless --secure-dir holds a profile)")

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections import defaultdict
 from typing import Any
 
-from services.bus import messages as m
 from services.bus.clock import ManualClock
+from services.kernel import messages as m
 
 
 class FakeBus:

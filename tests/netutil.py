@@ -1,7 +1,13 @@
-"""Small helpers the process tests share: free ports and waiting on conditions (never fixed sleeps)."""
+"""Small helpers the process tests share: free ports and waiting on conditions (never fixed sleeps).
+
+``wait_until`` is the one place a test polls; it polls an event (a message heard, a file
+written, a port open) against a deadline that only decides when to give up.
+"""
 
 from __future__ import annotations
 
+import os
+import random
 import signal
 import socket
 import subprocess
@@ -10,19 +16,55 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
-from services.bench import free_port
 from services.bus.router import router_config, run_router
 
-__all__ = ["free_port", "router_in_thread", "stop_process", "wait_listening", "wait_until"]
+__all__ = ["free_port", "holds_within", "router_in_thread", "stop_process", "wait_listening", "wait_until"]
+
+PORTS = range(20_000, 32_000)
+"""Where test routers listen: below Linux's ephemeral range (32768-60999 by default), so no outgoing
+connection of a parallel test can take the port between free_port() and the router's bind."""
+
+
+def _worker_index() -> tuple[int, int]:
+    """(this pytest-xdist worker's index, how many workers): each worker draws from its own slice of PORTS."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    return int(worker.removeprefix("gw") or 0), max(count, 1)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 nobody listens on now, from this worker's slice of PORTS."""
+    index, count = _worker_index()
+    width = len(PORTS) // count
+    start = PORTS.start + index * width
+    for _ in range(200):
+        port = start + random.randrange(width)
+        with socket.socket() as sock:
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        return port
+    raise RuntimeError(f"no free port in {start}..{start + width - 1}")
+
+
+def holds_within(condition: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> bool:
+    """Poll ``condition`` until it holds or the deadline passes; whether it held (checked once more at the end).
+
+    The deadline only decides when to give up on an event that should come; a passing test never waits it out.
+    """
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(poll_s)
+    return condition()
 
 
 def wait_until(condition: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02) -> None:
     """Poll ``condition`` until it holds; fail the test naming ``what`` when it does not in time."""
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
-        time.sleep(poll_s)
+    if not holds_within(condition, timeout_s, poll_s):
+        raise AssertionError(f"timed out after {timeout_s:.0f} s waiting for {what}")
 
 
 def wait_listening(host: str, port: int, timeout_s: float) -> None:

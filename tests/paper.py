@@ -10,3 +10,8 @@ DEMO1_PLAN = [
     "ungrip ladle",
 ]
 """Demonstration 1's plan as the paper prints it."""
+
+
+def texts(steps) -> list[str]:
+    """Typed plan steps as the paper prints them, to compare with the lists above."""
+    return [str(step) for step in steps]

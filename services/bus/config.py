@@ -14,10 +14,12 @@ from pathlib import Path
 
 import zenoh
 
+from services.kernel.errors import InputError
+
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 
-class BusConfigError(ValueError):
+class BusConfigError(InputError):
     """A bus flag or config file is wrong; the message says which and why."""
 
 

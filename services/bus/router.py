@@ -9,6 +9,7 @@ import threading
 import zenoh
 
 from services.bus.config import DEFAULT_ROUTER, BusOptions, build_config
+from services.kernel import messages as m
 
 
 def router_config(listen: list[str] | None = None, opts: BusOptions | None = None) -> zenoh.Config:
@@ -31,7 +32,7 @@ def run_router(conf: zenoh.Config, stop: threading.Event | None = None) -> None:
     """Open a router session and keep it until SIGINT/SIGTERM (or ``stop`` is set)."""
     stop = stop or threading.Event()
     session = zenoh.open(conf)
-    token = session.liveliness().declare_token("tamp/health/router")
+    token = session.liveliness().declare_token(m.health_key("router"))
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

@@ -19,10 +19,14 @@ What the ACL allows (`WRITE_KEYS`): every user may receive anything under tamp/*
 declare subscribers there and see/query liveliness under tamp/health/**; what a
 user may *put* is restricted per service (only planner and motion on
 tamp/robot/command, only mocap on tamp/mocap/**, tamp/world/** and tamp/viz/**,
-the bridge on tamp/robot/state|feedback and tamp/sim/**, the recorder and the
-launcher only on their own log and drops keys), and each may declare only its own
-liveliness token tamp/health/<service>. A denied put is dropped by the router
-without an error at the publisher, so a compromised service cannot move the robot.
+the bridge on tamp/robot/state|feedback and tamp/sim/**, the recorder, the launcher
+and the two viewers (``view``: `tamp view --live`, ``foxglove``: `tamp foxglove`) only
+on their own log and drops keys, which the viewers do not even use), and each may
+declare only its own liveliness token tamp/health/<service>. A denied put is dropped
+by the router without an error at the publisher, so a compromised service cannot move
+the robot. A late joiner's catching up (services.bus.latest) is a query: every user may
+query tamp/**, and a service may answer (declare a queryable, reply) only on the keys
+it may write, so a viewer cannot answer for the planner either.
 """
 
 from __future__ import annotations
@@ -37,24 +41,29 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from services.kernel import messages as m
+from services.kernel.errors import TampError
+
 DEFAULT_SECURE_ENDPOINT = "tls/127.0.0.1:7447"
 MANIFEST = "profile.json"
 CA_VALID_DAYS = 30
 
 # What each service may put (ingress at the router), besides its own tamp/log/<s> and tamp/drops/<s>.
 WRITE_KEYS: dict[str, tuple[str, ...]] = {
-    "bridge": ("tamp/robot/state", "tamp/robot/feedback", "tamp/sim/**"),
+    "bridge": (m.ROBOT_STATE.key, m.ROBOT_FEEDBACK.key, m.subtree("sim")),
     "launcher": (),
-    "mocap": ("tamp/mocap/**", "tamp/world/**", "tamp/viz/**"),
-    "motion": ("tamp/motion/reply", "tamp/robot/command"),
-    "planner": ("tamp/robot/command", "tamp/motion/request", "tamp/plan", "tamp/episode/status",
-                "tamp/scene", "tamp/task"),
+    "mocap": (m.subtree("mocap"), m.subtree("world"), m.subtree("viz")),
+    "motion": (m.MOTION_REPLY.key, m.ROBOT_COMMAND.key),
+    "planner": (m.ROBOT_COMMAND.key, m.MOTION_REQUEST.key, m.PLAN.key, m.EPISODE_STATUS.key,
+                m.SCENE.key, m.TASK.key),
     "recorder": (),
+    "foxglove": (),  # read-only: the Foxglove bridge only subscribes (and asks for the latest state)
+    "view": (),      # read-only: the live Rerun view, the same
 }
 SERVICES: tuple[str, ...] = tuple(sorted(WRITE_KEYS))
 
 
-class SecureProfileError(RuntimeError):
+class SecureProfileError(TampError):
     """The profile could not be made or read; the message says what and where."""
 
 
@@ -81,26 +90,28 @@ class SecureProfile:
 def acl_config(write_keys: dict[str, tuple[str, ...]] = WRITE_KEYS) -> dict:
     """The router's ``access_control`` section: deny by default, allow what `WRITE_KEYS` says."""
     receive_kinds = ["put", "delete", "declare_subscriber", "liveliness_token",
-                     "declare_liveliness_subscriber", "reply"]
+                     "declare_liveliness_subscriber", "reply", "query", "declare_queryable"]
     rules: list[dict] = [
         {"id": "receive", "messages": receive_kinds, "flows": ["egress"], "permission": "allow",
-         "key_exprs": ["tamp/**"]},
+         "key_exprs": [m.subtree()]},
         {"id": "subscribe", "messages": ["declare_subscriber"], "flows": ["ingress"], "permission": "allow",
-         "key_exprs": ["tamp/**"]},
+         "key_exprs": [m.subtree()]},
         {"id": "watch_health", "messages": ["liveliness_query", "declare_liveliness_subscriber"],
-         "flows": ["ingress"], "permission": "allow", "key_exprs": ["tamp/health/**"]},
+         "flows": ["ingress"], "permission": "allow", "key_exprs": [f"{m.HEALTH_PREFIX}/**"]},
+        {"id": "ask_latest", "messages": ["query"], "flows": ["ingress"], "permission": "allow",
+         "key_exprs": [m.subtree()]},
     ]
     subjects: list[dict] = []
     policies: list[dict] = []
     for service in sorted(write_keys):
-        keys = sorted({*write_keys[service], f"tamp/log/{service}", f"tamp/drops/{service}"})
+        keys = sorted({*write_keys[service], m.log_key(service), m.drops_key(service)})
         rules.append({"id": f"{service}_token", "messages": ["liveliness_token"], "flows": ["ingress"],
-                      "permission": "allow", "key_exprs": [f"tamp/health/{service}"]})
-        rules.append({"id": f"{service}_put", "messages": ["put"], "flows": ["ingress"],
-                      "permission": "allow", "key_exprs": keys})
+                      "permission": "allow", "key_exprs": [m.health_key(service)]})
+        rules.append({"id": f"{service}_put", "messages": ["put", "declare_queryable", "reply"],
+                      "flows": ["ingress"], "permission": "allow", "key_exprs": keys})
         subjects.append({"id": f"{service}_user", "usernames": [service]})
         policies.append({"id": f"{service}_policy", "subjects": [f"{service}_user"],
-                         "rules": ["receive", "subscribe", "watch_health",
+                         "rules": ["receive", "subscribe", "watch_health", "ask_latest",
                                    f"{service}_token", f"{service}_put"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

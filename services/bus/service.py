@@ -15,10 +15,10 @@ from collections.abc import Callable
 
 import zenoh
 
-from services.bus import messages as m
 from services.bus.clock import Clock, FollowedClock
 from services.bus.config import BusConfigError, build_config, options_from_args, zenoh_reason
 from services.bus.session import Bus
+from services.kernel import messages as m
 
 DROP_REPORT_PERIOD_S = 1.0
 

@@ -18,8 +18,9 @@ from typing import Any
 import msgspec
 import zenoh
 
-from services.bus import messages as m
 from services.bus.clock import Clock, WallClock
+from services.bus.latest import LatestSamples
+from services.kernel import messages as m
 
 log = logging.getLogger(__name__)
 
@@ -81,6 +82,7 @@ class Bus:
         self._lock = threading.Lock()
         self._token: Any = None
         self._closed = False
+        self._latest = LatestSamples(self.session)
 
     # -- publishing ---------------------------------------------------------
 
@@ -110,7 +112,10 @@ class Bus:
         key = key or topic.key
         header = self.next_header(key, stamp_ns)
         msg.header = header
-        self._publisher(key, topic.reliable).put(m.encode(msg), attachment=attachment_for(header))
+        payload, attachment = m.encode(msg), attachment_for(header)
+        self._publisher(key, topic.reliable).put(payload, attachment=attachment)
+        if topic.latest:  # answered to a late joiner's get (services.bus.latest)
+            self._latest.keep(key, payload, attachment, str(zenoh.Encoding.APPLICATION_JSON))
         return msg
 
     def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
@@ -198,6 +203,7 @@ class Bus:
         try:
             if self._token is not None:
                 self._token.undeclare()
+            self._latest.close()
             for sub in self._subscribers:
                 sub.undeclare()
             for pub in self._publishers.values():

@@ -2,7 +2,7 @@
 
 JSON channels stay raw blobs in ``rerun mcap convert``; foxglove.FrameTransforms
 become real 3-D transforms. Mocap publishes one FrameTransforms per world frame
-on :data:`services.bus.messages.VIZ_TRANSFORMS_KEY`: world -> robot and world ->
+on :data:`services.kernel.messages.VIZ_TRANSFORMS_KEY`: world -> robot and world ->
 each object.
 """
 
@@ -17,7 +17,7 @@ from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.descriptor import FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 
-from services.bus import messages as m
+from services.kernel import messages as m
 
 WORLD_FRAME = "world"
 TRANSFORMS_SCHEMA = "foxglove.FrameTransforms"

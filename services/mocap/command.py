@@ -8,27 +8,26 @@ import sys
 import threading
 
 from services.bus.config import add_bus_arguments
+from services.kernel.errors import InputError
+from services.kernel.scene_loader import load_scene
 from services.mocap import natnet_protocol as proto
 from services.mocap.frames import Frame
-from services.mocap.log_source import LogSourceError, read_log
+from services.mocap.log_source import read_log
 from services.mocap.natnet_emulator import (
     EmulatorOptions,
     NatNetEmulator,
-    PoseScriptError,
     load_pose_script,
     script_from_frames,
     script_from_scene,
 )
 from services.mocap.natnet_source import (
     UP_AXES,
-    MappingError,
     NatNetOptions,
     load_map_file,
     parse_map_items,
 )
 from services.mocap.service import SOURCES, MocapConfig, run
 from services.mocap.sim_source import SimMocapOptions
-from services.scene.load import SceneError, load_scene
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -94,12 +93,12 @@ def config_from_args(args: argparse.Namespace) -> MocapConfig:
     """The service configuration of parsed flags; raises ValueError with a user-facing message."""
     scene = load_scene(args.scene) if args.scene else None
     if args.source == "log" and not args.log:
-        raise ValueError("--source log needs --log LOG.mcap")
+        raise InputError("--source log needs --log LOG.mcap")
     for name in ("noise_m", "latency_ms"):
         if getattr(args, name) < 0:
-            raise ValueError(f"--{name.replace('_', '-')} must be >= 0")
+            raise InputError(f"--{name.replace('_', '-')} must be >= 0")
     if not 0.0 <= args.drop_rate < 1.0:
-        raise ValueError("--drop-rate must be in [0, 1)")
+        raise InputError("--drop-rate must be in [0, 1)")
     mapping = load_map_file(args.map_file) if args.map_file else {}
     mapping.update(parse_map_items(args.map))
     return MocapConfig(
@@ -113,24 +112,17 @@ def config_from_args(args: argparse.Namespace) -> MocapConfig:
 
 def mocap_main(args: argparse.Namespace) -> int:
     """`tamp mocap`."""
-    try:
-        config = config_from_args(args)
-    except (ValueError, MappingError) as exc:  # SceneError is a ValueError too
-        return _fail("mocap", str(exc))
-    return run(args, config)
+    return run(args, config_from_args(args))
 
 
 def emulator_main(args: argparse.Namespace) -> int:
     """`tamp natnet-emulator`: serve until SIGINT/SIGTERM."""
-    try:
-        if args.poses:
-            script = load_pose_script(args.poses)
-        elif args.scene:
-            script = script_from_scene(load_scene(args.scene))
-        else:
-            script = script_from_frames(f for f in read_log(args.log) if isinstance(f, Frame))
-    except (PoseScriptError, LogSourceError, SceneError) as exc:
-        return _fail("natnet-emulator", str(exc))
+    if args.poses:
+        script = load_pose_script(args.poses)
+    elif args.scene:
+        script = script_from_scene(load_scene(args.scene))
+    else:
+        script = script_from_frames(f for f in read_log(args.log) if isinstance(f, Frame))
     major, minor = (int(x) for x in args.natnet_version.split("."))
     options = EmulatorOptions(host=args.host, command_port=args.command_port, data_port=args.data_port,
                               multicast=args.multicast, multicast_group=args.multicast_group,

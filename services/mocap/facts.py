@@ -1,11 +1,7 @@
-"""The symbolic facts geometry gives: inside, has_<a>, gripped, is_robot_carrying, robot_at.
+"""The world state's facts from geometry: gripped, is_robot_carrying, robot_at, and their text.
 
-Pure functions of poses and the scene. Conventions (scene model): an object's
-pose is the centre of its bottom face; an affordance's manipulation point is
-``obj_pose`` in the object's frame and the tool tip it gives is
-``obj_pose + EE`` (EE is the offset from the grasp point to the tip).
-Affordance names are used as the scene spells them, like the planner's PDDL
-(``has_<name>``), so the two always agree.
+Pure functions of poses and the scene, on top of :mod:`services.kernel.contents`
+(inside, has_<a>), which the planner and the simulator share.
 """
 
 from __future__ import annotations
@@ -15,71 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.bus import messages as m
-from services.mocap.geometry import inside_open_box, transform_point
-from services.scene.model import Affordance, Scene, SceneObject
+from services.kernel import messages as m
+from services.kernel.contents import manipulation_point, tool_tip
+from services.kernel.scene import Scene, SceneObject
 
 GripperFn = Callable[[m.BaseState, m.ArmState], np.ndarray]
-
-def is_container(obj: SceneObject) -> bool:
-    """Whether the object has an interior volume things can be inside of."""
-    return obj.shape == "container"
-
-
-def manipulation_point(pose: m.Pose, affordance: Affordance) -> np.ndarray:
-    """Where the gripper goes for this affordance location, in the world frame."""
-    return transform_point(pose, affordance.manipulation.obj_pose)
-
-
-def tool_tip(pose: m.Pose, affordance: Affordance) -> np.ndarray:
-    """The new end effector when held at this location: grasp point plus EE, in the world frame."""
-    manip = affordance.manipulation
-    local = np.asarray(manip.obj_pose, float) + np.asarray(manip.EE, float)
-    return transform_point(pose, local)
-
-
-def scene_has(scene: Scene) -> dict[str, set[str]]:
-    """The affordances each object has in the scene file (``has: true``)."""
-    return {obj.name: {a.name for a in obj.affordances if a.has} for obj in scene.objects}
-
-
-def able(obj: SceneObject) -> set[str]:
-    """The affordances an object is able to hold."""
-    return {a.name for a in obj.affordances if a.able}
-
-
-def inside_pairs(scene: Scene, poses: Mapping[str, m.Pose], margin_m: float = 0.0) -> set[tuple[str, str]]:
-    """(tool, container) pairs where some tool tip of the tool lies in the container's interior."""
-    containers = [o for o in scene.objects if is_container(o) and o.name in poses]
-    pairs: set[tuple[str, str]] = set()
-    for tool in scene.objects:
-        if tool.name not in poses or not tool.affordances:
-            continue
-        tips = [tool_tip(poses[tool.name], a) for a in tool.affordances]
-        for box in containers:
-            if box.name == tool.name:
-                continue
-            p = box.properties
-            box_pose = poses[box.name]
-            if any(inside_open_box(box_pose, p.length, p.width, p.height, tip, margin_m) for tip in tips):
-                pairs.add((tool.name, box.name))
-    return pairs
-
-
-def propagate_has(scene: Scene, has: Mapping[str, set[str]], pairs: Iterable[tuple[str, str]],
-                  observed: Iterable[str] = ()) -> dict[str, set[str]]:
-    """``has`` after tools take what the containers their tips are in have (demo 2: ladle in pot).
-
-    Objects in ``observed`` have their contents from perception and are left alone.
-    """
-    out = {name: set(v) for name, v in has.items()}
-    fixed = set(observed)
-    for tool_name, box_name in sorted(pairs):
-        if tool_name in fixed:
-            continue
-        gained = out.get(box_name, set()) & able(scene.object(tool_name))
-        out.setdefault(tool_name, set()).update(gained)
-    return out
 
 
 @dataclass
@@ -104,20 +40,49 @@ def end_effector(scene: Scene, poses: Mapping[str, m.Pose], robot: RobotView,
     return np.asarray(gripper(robot.base, robot.arm), float)
 
 
+def manipulation_points(obj: SceneObject, pose: m.Pose) -> list[np.ndarray]:
+    """The world manipulation point of each affordance location of ``obj`` at ``pose`` (loc1 first)."""
+    return [manipulation_point(pose, affordance) for affordance in obj.affordances]
+
+
+PointsFn = Callable[[SceneObject, m.Pose], list[np.ndarray]]
+
+
 def robot_at_facts(scene: Scene, poses: Mapping[str, m.Pose], effector: np.ndarray | None,
-                   held: str | None, tolerance_m: float) -> set[str]:
-    """robot_at(OBJ,loc<k>) for every manipulation point within tolerance of the end effector."""
+                   held: str | None, tolerance_m: float, points: PointsFn = manipulation_points) -> set[str]:
+    """robot_at(OBJ,loc<k>) for every manipulation point within tolerance of the end effector.
+
+    points: where an object's manipulation points are at a pose (a :class:`PointsMemo` keeps them
+    for objects that stand still).
+    """
     if effector is None:
         return set()
     facts = set()
     for obj in scene.objects:
         if obj.name == held or obj.name not in poses:
             continue
-        for k, affordance in enumerate(obj.affordances, start=1):
-            gap_m = float(np.linalg.norm(manipulation_point(poses[obj.name], affordance) - effector))
+        for k, point in enumerate(points(obj, poses[obj.name]), start=1):
+            gap_m = float(np.linalg.norm(point - effector))
             if gap_m <= tolerance_m:
                 facts.add(f"robot_at({obj.name},loc{k})")
     return facts
+
+
+class PointsMemo:
+    """:func:`manipulation_points` kept per object while its pose stays the same.
+
+    The world state recomputes facts on every frame the robot moves (240 Hz), and most
+    objects stand still meanwhile: the same pose gives the same points, so they are reused.
+    """
+
+    def __init__(self) -> None:
+        self._kept: dict[str, tuple[m.Pose, list[np.ndarray]]] = {}
+
+    def __call__(self, obj: SceneObject, pose: m.Pose) -> list[np.ndarray]:
+        kept = self._kept.get(obj.name)
+        if kept is None or kept[0] != pose:
+            kept = self._kept[obj.name] = (pose, manipulation_points(obj, pose))
+        return kept[1]
 
 
 def fact_strings(pairs: Iterable[tuple[str, str]], has: Mapping[str, set[str]], robot: RobotView,
@@ -139,16 +104,3 @@ def fact_object(fact: str) -> str:
         return "robot"
     return fact[fact.index("(") + 1 :].rstrip(")").split(",")[0]
 
-
-def initial_has(scene: Scene) -> dict[str, set[str]]:
-    """What each object has at the scene's start: the file's ``has`` plus what geometry gives.
-
-    A tool whose tip starts inside a container that has an affordance it is able to hold
-    has it too (demo 2: the ladle in the pot of soup). The planner's initial state, the
-    simulator's initial contents and the world state all start from this, so they agree.
-    """
-    from services.mocap.geometry import quat_from_rpy
-
-    poses = {o.name: m.Pose(position=tuple(o.pose.position), orientation=quat_from_rpy(*o.pose.rpy))
-             for o in scene.objects}
-    return propagate_has(scene, scene_has(scene), inside_pairs(scene, poses))

@@ -11,9 +11,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.pose import IDENTITY_QUAT, quat_norm
 from services.mocap.frames import Frame
-from services.mocap.geometry import IDENTITY_QUAT, quat_norm
 
 UNKNOWN_BODY = "unknown_body"
 NOT_FINITE = "not_finite"

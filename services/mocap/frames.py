@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from services.bus import messages as m
+from services.kernel import messages as m
 
 ROBOT_BODY = "stretch"
 """The rigid-body name of the robot base in every source."""

@@ -17,7 +17,8 @@ import msgspec
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.errors import InputError
 from services.mocap.frame_filter import DropCounts
 from services.mocap.frames import ContentsObservation, Frame
 from services.mocap.sim_source import SimMocap, SimMocapOptions
@@ -27,7 +28,7 @@ log = logging.getLogger(__name__)
 MALFORMED_LOG_MESSAGE = "malformed_log_message"
 
 
-class LogSourceError(ValueError):
+class LogSourceError(InputError):
     """The log cannot be used as a pose source; the message names the file and why."""
 
 

@@ -26,15 +26,16 @@ from pathlib import Path
 
 import msgspec
 
+from services.kernel.errors import InputError
+from services.kernel.pose import quat_from_rpy, quat_from_yaw
+from services.kernel.scene import Scene
 from services.mocap import natnet_protocol as proto
 from services.mocap.frames import ROBOT_BODY, Frame
-from services.mocap.geometry import quat_from_rpy, quat_from_yaw
-from services.scene.model import Scene
 
 log = logging.getLogger(__name__)
 
 
-class PoseScriptError(ValueError):
+class PoseScriptError(InputError):
     """A pose script is wrong: which file, which field, what is wrong."""
 
 

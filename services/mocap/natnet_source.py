@@ -25,11 +25,12 @@ import natnet
 import natnet.nat_net_client as natnet_client_module
 from natnet.packet_buffer import PacketBuffer
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.errors import InputError
+from services.kernel.pose import y_up_to_z_up
 from services.mocap import natnet_protocol as proto
 from services.mocap.frame_filter import NO_MODEL_DEFINITION, TRUNCATED_PACKET, DropCounts
 from services.mocap.frames import Frame
-from services.mocap.geometry import y_up_to_z_up
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,7 @@ MODELDEF_RETRY_NS = 500_000_000
 """How often to ask again for model definitions while frames name unknown ids."""
 
 
-class MappingError(ValueError):
+class MappingError(InputError):
     """A --map item or mapping file is wrong; the message says which and why."""
 
 

@@ -11,12 +11,12 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from services.bus import messages as m
 from services.bus import viz
+from services.kernel import messages as m
+from services.kernel.scene import Scene
 from services.mocap.frame_filter import DropCounts, FrameFilter
 from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
-from services.mocap.world_state import Thresholds, Update, WorldStateEstimator, default_gripper
-from services.scene.model import Scene
+from services.mocap.world_state import Thresholds, Update, WorldStateEstimator, stretch_gripper
 
 VIZ_PERIOD_NS = 1_000_000_000 // 30
 VIZ_MAX_STAMP_NS = 253_402_300_799 * 10**9
@@ -41,7 +41,7 @@ class MocapPipeline:
     """The service's core loop body; ``bus`` is a Bus or FakeBus."""
 
     def __init__(self, bus: Any, scene: Scene | None = None, thresholds: Thresholds | None = None,
-                 viz_period_ns: int = VIZ_PERIOD_NS, gripper: Any = default_gripper) -> None:
+                 viz_period_ns: int = VIZ_PERIOD_NS, gripper: Any = stretch_gripper) -> None:
         self.bus = bus
         self.thresholds = thresholds or Thresholds()
         self.viz_period_ns = viz_period_ns

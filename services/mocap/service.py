@@ -14,17 +14,18 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from services.bus import messages as m
 from services.bus.clock import Clock, ManualClock, WallClock
 from services.bus.service import run_service
 from services.bus.session import Bus
+from services.kernel import messages as m
+from services.kernel.errors import SceneError
+from services.kernel.scene import Scene
+from services.kernel.scene_loader import checked_scene
 from services.mocap.frames import ContentsObservation, Frame
 from services.mocap.log_source import LogSourceError, read_log
 from services.mocap.natnet_source import NatNetOptions, NatNetSource
 from services.mocap.pipeline import MocapPipeline
 from services.mocap.sim_source import SimMocap, SimMocapOptions
-from services.scene.load import SceneError, scene_from_dict
-from services.scene.model import Scene
 
 log = logging.getLogger(__name__)
 
@@ -132,7 +133,7 @@ def setup(config: MocapConfig) -> Callable[[Bus, threading.Event], None]:
 
 def _on_scene(pipeline: MocapPipeline, bus: Bus, msg: m.SceneMsg) -> None:
     try:
-        scene = scene_from_dict(msg.scene, source="tamp/scene")
+        scene = checked_scene(msg.scene, source=m.SCENE.key)
     except SceneError as exc:
         bus.log("error", f"mocap: ignored scene: {exc}")
         return

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.pose import interpolate_pose
 from services.mocap.frame_filter import TIME_BACKWARDS, DropCounts
 from services.mocap.frames import FRAME_RATE_HZ, ROBOT_BODY, ContentsObservation, Frame
-from services.mocap.geometry import interpolate_pose
 
 NS_PER_S = 1_000_000_000
 JUMP_SPEED_M_S = 3.0

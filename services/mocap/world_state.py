@@ -2,9 +2,9 @@
 
 Pure core (no bus, no wall clock): every input carries its stamp in the time
 base and every decision is made on those stamps. The estimator publishes
-little: a new :class:`~services.bus.messages.WorldState` only when something
+little: a new :class:`~services.kernel.messages.WorldState` only when something
 changed beyond a threshold (pose, tracking, a fact, what is held) and at a low
-steady rate otherwise, and a :class:`~services.bus.messages.WorldEvent` naming
+steady rate otherwise, and a :class:`~services.kernel.messages.WorldEvent` naming
 the cause of each change. A tracking dropout shorter than the lost timeout is
 not an event.
 """
@@ -13,16 +13,17 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.bus import messages as m
+from services.kernel import contents as c
+from services.kernel import messages as m
+from services.kernel.pose import angle_between, scene_pose, yaw_of
+from services.kernel.scene import Scene
+from services.kernel.stretch import gripper_position
 from services.mocap import facts as f
 from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
-from services.mocap.geometry import angle_between, distance, quat_from_rpy, yaw_of
-from services.scene.model import Scene, SceneObject
 
 log = logging.getLogger(__name__)
 
@@ -54,22 +55,9 @@ class Update:
     events: list[m.WorldEvent] = field(default_factory=list)
 
 
-def default_gripper() -> f.GripperFn | None:
-    """The Stretch gripper point from services.motion.stretch, or None when that module is absent."""
-    try:
-        from services.motion.stretch import gripper_position  # optional: written in parallel
-    except ImportError:
-        return None
-
-    def gripper(base: m.BaseState, arm: m.ArmState) -> np.ndarray:
-        return np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), float)[:3]
-
-    return gripper
-
-
-def scene_pose(obj: SceneObject) -> m.Pose:
-    """An object's pose as the scene file gives it."""
-    return m.Pose(position=tuple(obj.pose.position), orientation=quat_from_rpy(*obj.pose.rpy))  # type: ignore[arg-type]
+def stretch_gripper(base: m.BaseState, arm: m.ArmState) -> np.ndarray:
+    """The Stretch's gripper point in the world (the kernel's model of it)."""
+    return np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), float)[:3]
 
 
 _EVENT_ORDER = {"removed": 0, "lost": 1, "found": 2, "moved": 3, "fact_removed": 4, "fact_added": 5}
@@ -78,26 +66,21 @@ _EVENT_ORDER = {"removed": 0, "lost": 1, "found": 2, "moved": 3, "fact_removed":
 class WorldStateEstimator:
     """Keeps the world state of one scene and decides when it changed.
 
-    gripper: (base, arm) -> world gripper point, for robot_at facts; default the
-    Stretch model if installed, else no robot_at facts unless a tool is held.
+    gripper: (base, arm) -> world gripper point, for robot_at facts; the Stretch's by
+    default. None (a test's choice) gives robot_at facts only while a tool is held.
     """
 
     def __init__(self, scene: Scene, thresholds: Thresholds | None = None,
-                 gripper: f.GripperFn | None | Callable[[], f.GripperFn | None] = default_gripper) -> None:
+                 gripper: f.GripperFn | None = stretch_gripper) -> None:
         self.scene = scene
         self.t = thresholds or Thresholds()
-        if gripper is default_gripper:
-            self.gripper = default_gripper()
-            if self.gripper is None:
-                log.warning("services.motion.stretch not available: robot_at facts only while holding a tool")
-        else:
-            self.gripper = gripper  # type: ignore[assignment]
+        self.gripper = gripper
         self.names = sorted(o.name for o in scene.objects)
-        self.poses: dict[str, m.Pose] = {o.name: scene_pose(o) for o in scene.objects}
+        self.poses: dict[str, m.Pose] = {o.name: scene_pose(o.pose) for o in scene.objects}
         self.last_seen_ns: dict[str, int] = {}
         self.lost: set[str] = set()
         self.removed: set[str] = set()
-        self.has: dict[str, set[str]] = f.scene_has(scene)
+        self.has: dict[str, set[str]] = c.scene_has(scene)
         self.observed_has: dict[str, set[str]] = {}
         self.robot = f.RobotView(base=m.BaseState(x=scene.robot.pose.x, y=scene.robot.pose.y,
                                                   theta=scene.robot.pose.theta), arm=m.ArmState())
@@ -116,8 +99,11 @@ class WorldStateEstimator:
         self._moved_at_ns: dict[str, int] = {}
         self._announced_removed: set[str] = set()
         # Only tools (affordances) and containers take part in facts; the rest is clutter to them.
-        self._fact_names = frozenset(o.name for o in scene.objects if o.affordances or f.is_container(o))
+        self._fact_names = frozenset(o.name for o in scene.objects if o.affordances or c.is_container(o))
         self._facts_inputs: tuple | None = None
+        self._pairs_inputs: list[tuple[str, m.Pose]] | None = None
+        self._pairs: set[tuple[str, str]] = set()
+        self._points = f.PointsMemo()
         self.facts = self._compute_facts()
 
     # -- inputs ---------------------------------------------------------------
@@ -164,6 +150,10 @@ class WorldStateEstimator:
         self._moving = state.moving
         if not self._robot_seen:
             self.robot.base = state.base
+        if self._frame_ns is None:
+            # No frame yet (a mocap just started, or restarted mid-episode): every object would be published
+            # where the scene file puts it, a held ladle back on its table. The first frame publishes.
+            return Update(stamp_ns=state.header.stamp_ns, events=[])
         # Tracking timeouts run on the frames' time base: the bridge's state can arrive ahead of
         # the frames made from the same instant (at --speed 0 the truth stream queues up), and
         # judging frames by it would call every object lost.
@@ -203,14 +193,26 @@ class WorldStateEstimator:
             return list(self.facts)
         self._facts_inputs = inputs
         poses = {n: self.poses[n] for n in live}
-        pairs = f.inside_pairs(self.scene, poses, self.t.inside_margin_m)
+        pairs = self._inside_pairs(poses)
         # derived contents are sticky: a ladle lifted out of the pot still carries the soup
-        self.has = f.propagate_has(self.scene, self._current_has(), pairs, observed=self.observed_has)
+        self.has = c.propagate_has(self.scene, self._current_has(), pairs, observed=self.observed_has)
         for name in self.observed_has:
             self.has[name] = set(self.observed_has[name])
         effector = f.end_effector(self.scene, poses, self.robot, self.gripper)
-        at = f.robot_at_facts(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m)
+        at = f.robot_at_facts(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m, self._points)
         return f.fact_strings(pairs, self.has, self.robot, at, live)
+
+    def _inside_pairs(self, poses: dict[str, m.Pose]) -> set[tuple[str, str]]:
+        """c.inside_pairs of these poses; the last result again while no tool or container moved.
+
+        While the robot drives with nothing in hand only its own pose changes, and the pairs
+        are a function of the others' poses alone.
+        """
+        inputs = [(n, p) for n, p in poses.items() if n in self._fact_names]
+        if inputs != self._pairs_inputs:
+            self._pairs_inputs = inputs
+            self._pairs = c.inside_pairs(self.scene, poses, self.t.inside_margin_m)
+        return set(self._pairs)
 
     def _event(self, kind: str, obj: str, detail: str = "") -> m.WorldEvent:
         return m.WorldEvent(kind=kind, object=obj, detail=detail)
@@ -242,7 +244,7 @@ class WorldStateEstimator:
             last = self._moved_at_ns.get(name)
             if last is not None and now_ns - last < self.t.moved_min_period_ns:
                 continue  # still moving: the displacement keeps and is reported once the period ends
-            d = distance(pos, self._moved_ref[name])
+            d = math.dist(pos, self._moved_ref[name])
             if d > self.t.moved_m:
                 events.append(self._event("moved", name, f"{d:.3f} m"))
                 self._moved_ref[name] = pos
@@ -273,7 +275,7 @@ class WorldStateEstimator:
                 return True
             if prev == obj.pose:
                 continue  # unchanged: no need for the distance and the angle
-            if distance(prev.position, obj.pose.position) > self.t.position_m:
+            if math.dist(prev.position, obj.pose.position) > self.t.position_m:
                 return True
             if angle_between(prev.orientation, obj.pose.orientation) > self.t.angle_rad:
                 return True

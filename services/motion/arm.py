@@ -17,8 +17,8 @@ from typing import Literal, NamedTuple
 
 import numpy as np
 
-from services.bus.messages import BaseState
-from services.motion import stretch as st
+from services.kernel import stretch as st
+from services.kernel.messages import BaseState
 from services.motion.collision import (
     CollisionWorld,
     Hull,
@@ -261,29 +261,55 @@ def arm_waypoints(
     """
     if case == "retract":
         return retract_waypoints(base, start_arm, collision_world, carried=carried, exclude=exclude)
+    goal = goal_joints(base, tip_offset, goal_xyz)
+    if isinstance(goal, ArmResult):
+        return goal
+    theta, z_goal, d_goal = goal
+    turned = BaseState(base.x, base.y, theta)
+    z_clear = clear_height(collision_world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base,
+                           rise_memo)
+    if isinstance(z_clear, ArmResult):
+        return z_clear
+    lower_exclude = exclude | {target} if (case == "reach" and target) else exclude
+    hit = segment_hit(collision_world, turned, (z_clear, d_goal), (z_goal, d_goal), carried,
+                      frozenset(lower_exclude), tip_only=target if case == "place" else None)
+    if hit is not None:
+        return ArmResult(False, [], f"lowering from {z_clear:.2f} m to {z_goal:.2f} m hits {hit}", theta,
+                         "arm_collision", hit)
+    z0, d0 = start_arm
+    waypoints = _dedupe([(z_clear, d0), (z_clear, d_goal), (z_goal, d_goal)], (z0, d0))
+    return ArmResult(True, waypoints, "", theta)
+
+
+def goal_joints(base: BaseState, tip_offset: np.ndarray, goal_xyz: np.ndarray
+                ) -> tuple[float, float, float] | ArmResult:
+    """(heading, lift, extension) that put the end effector on the goal, or the failure saying which limit."""
     aimed = aim(base, tip_offset, goal_xyz)
     if aimed is None:
         return ArmResult(False, [], "goal is at the base's centre", base.theta, "reach")
     theta, z_goal, d_goal = aimed
-    turned = BaseState(base.x, base.y, theta)
     if not st.LIFT_MIN_M - 1e-9 <= z_goal <= st.LIFT_MAX_M + 1e-9:
-        return ArmResult(
-            False,
-            [],
-            f"goal height needs lift {z_goal:.3f} m outside [{st.LIFT_MIN_M}, {st.LIFT_MAX_M}]",
-            theta,
-            "joint_limit",
-        )
+        return ArmResult(False, [], f"goal height needs lift {z_goal:.3f} m outside [{st.LIFT_MIN_M}, "
+                         f"{st.LIFT_MAX_M}]", theta, "joint_limit")
     if not st.ARM_MIN_M - 1e-9 <= d_goal <= st.ARM_MAX_M + 1e-9:
-        return ArmResult(
-            False,
-            [],
-            f"goal needs extension {d_goal:.3f} m outside [{st.ARM_MIN_M}, {st.ARM_MAX_M}]",
-            theta,
-            "reach",
-        )
-    z_goal = min(max(z_goal, st.LIFT_MIN_M), st.LIFT_MAX_M)
-    d_goal = min(max(d_goal, st.ARM_MIN_M), st.ARM_MAX_M)
+        return ArmResult(False, [], f"goal needs extension {d_goal:.3f} m outside [{st.ARM_MIN_M}, "
+                         f"{st.ARM_MAX_M}]", theta, "reach")
+    return theta, min(max(z_goal, st.LIFT_MIN_M), st.LIFT_MAX_M), min(max(d_goal, st.ARM_MIN_M), st.ARM_MAX_M)
+
+
+def clear_height(
+    collision_world: CollisionWorld,
+    turned: BaseState,
+    start_arm: tuple[float, float],
+    z_goal: float,
+    d_goal: float,
+    carried: Carried | None,
+    exclude: frozenset[str],
+    rise_base: BaseState | None,
+    rise_memo: dict[float, str | None] | None,
+) -> float | ArmResult:
+    """The paper's lift search: from the goal's height up in Z_STEP_M until rising there and extending
+    over the goal hit nothing (or the failure naming the first obstacle hit)."""
     z0, d0 = start_arm
     first_hit = ""
     z_clear = z_goal
@@ -299,39 +325,11 @@ def arm_waypoints(
                     collision_world, rise_base, (z0, d0), (z_clear, d0), carried, exclude
                 )
         if hit is None:
-            break
+            return z_clear
         first_hit = first_hit or hit
         z_clear = round(z_clear + Z_STEP_M, 6)
-    else:
-        return ArmResult(
-            False,
-            [],
-            f"no lift height up to {st.LIFT_MAX_M} m lets the arm extend without hitting {first_hit}",
-            theta,
-            "arm_collision",
-            first_hit,
-        )
-    lower_exclude = exclude | {target} if (case == "reach" and target) else exclude
-    hit = segment_hit(
-        collision_world,
-        turned,
-        (z_clear, d_goal),
-        (z_goal, d_goal),
-        carried,
-        frozenset(lower_exclude),
-        tip_only=target if case == "place" else None,
-    )
-    if hit is not None:
-        return ArmResult(
-            False,
-            [],
-            f"lowering from {z_clear:.2f} m to {z_goal:.2f} m hits {hit}",
-            theta,
-            "arm_collision",
-            hit,
-        )
-    waypoints = _dedupe([(z_clear, d0), (z_clear, d_goal), (z_goal, d_goal)], (z0, d0))
-    return ArmResult(True, waypoints, "", theta)
+    return ArmResult(False, [], f"no lift height up to {st.LIFT_MAX_M} m lets the arm extend without hitting "
+                     f"{first_hit}", turned.theta, "arm_collision", first_hit)
 
 
 def retract_waypoints(

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from services.bus.messages import BaseState
+from services.kernel.messages import BaseState
 from services.motion.arm import Carried, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 import shapely
 from shapely.geometry.base import BaseGeometry
 
-from services.scene.model import Environment
+from services.kernel.scene import Environment
 
 
 def free_space_alley(

@@ -15,31 +15,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 import trimesh
-from scipy.spatial.transform import Rotation
 
-from services.bus.messages import Pose
-from services.scene.model import MeshShape, ObjectPose, SceneObject
+from services.kernel.scene import CONTAINER_WALL_M, MeshShape, SceneObject
 
-WALL_THICKNESS_M = 0.01
-"""Wall and bottom thickness of a "container" shape."""
 TIP_ABOVE_BOTTOM_M = 0.02
 """A tool tip aimed into a container stops this far above its inside bottom."""
-
-
-def transform_from_object_pose(pose: ObjectPose) -> np.ndarray:
-    """4x4 world transform of a scene pose (position + roll/pitch/yaw, extrinsic xyz as in URDF)."""
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_euler("xyz", pose.rpy).as_matrix()
-    out[:3, 3] = pose.position
-    return out
-
-
-def transform_from_pose(pose: Pose) -> np.ndarray:
-    """4x4 world transform of a bus pose (position + quaternion x, y, z, w)."""
-    out = np.eye(4)
-    out[:3, :3] = Rotation.from_quat(pose.orientation).as_matrix()
-    out[:3, 3] = pose.position
-    return out
 
 
 def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -117,7 +97,7 @@ def build_geometry(obj: SceneObject, transform: np.ndarray) -> ObjectGeometry:
         mesh.apply_transform(transform)
         geom.mesh_world = mesh
     elif obj.shape == "container":
-        t = min(WALL_THICKNESS_M, length / 4, width / 4, height / 2)
+        t = min(CONTAINER_WALL_M, length / 4, width / 4, height / 2)
         geom.boxes = [
             _box_at(transform, (length, width, t), (0.0, 0.0, t / 2)),
             _box_at(transform, (t, width, height), (length / 2 - t / 2, 0.0, height / 2)),
@@ -155,6 +135,6 @@ def target_point(geom: ObjectGeometry, loc_index: int) -> np.ndarray:
     raised to TIP_ABOVE_BOTTOM_M above its inside bottom."""
     point = manipulation_point(geom, loc_index)
     if geom.is_container:
-        floor = geom.bottom_z() + WALL_THICKNESS_M + TIP_ABOVE_BOTTOM_M
+        floor = geom.bottom_z() + CONTAINER_WALL_M + TIP_ABOVE_BOTTOM_M
         point[2] = max(point[2], floor)
     return point

@@ -19,10 +19,11 @@ import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from services.bus.messages import MotionReply  # noqa: E402
-from services.motion import stretch as st  # noqa: E402
+from services.kernel import stretch as st  # noqa: E402
+from services.kernel.messages import MotionReply  # noqa: E402
+from services.kernel.scene import Scene  # noqa: E402
+from services.motion.snapshot import Snapshot  # noqa: E402
 from services.motion.world_model import cached_world  # noqa: E402
-from services.scene.model import Scene  # noqa: E402
 
 CORRIDOR_HALF_WIDTH_M = 0.15
 """Objects within this distance of the arm's line appear in its side view."""
@@ -35,111 +36,67 @@ def _polys(geom) -> list[shapely.Polygon]:
 
 
 def _top_down(ax, scene: Scene, replies: list[MotionReply]) -> None:
+    """The map: boundary, alley, roadmap, objects, sampled base poses, and each step's base path."""
     boundary = np.array(scene.environment.boundary + [scene.environment.boundary[0]])
     ax.plot(boundary[:, 0], boundary[:, 1], "k-", lw=1.5, label="environment boundary")
     first = next((r for r in replies if r.request is not None), None)
     if first is not None:
-        derived = cached_world(first.request.world)
-        for i, poly in enumerate(_polys(derived.free_space)):
-            for ring in [poly.exterior, *poly.interiors]:
-                xy = np.asarray(ring.coords)
-                ax.fill(
-                    xy[:, 0],
-                    xy[:, 1],
-                    color="#cfe8cf",
-                    alpha=0.5 if ring is poly.exterior else 1.0,
-                    label="free-space alley" if i == 0 and ring is poly.exterior else None,
-                    zorder=0,
-                )
-            for ring in poly.interiors:
-                xy = np.asarray(ring.coords)
-                ax.fill(xy[:, 0], xy[:, 1], color="white", zorder=0)
-        for k, (a, b) in enumerate(derived.roadmap.edges):
-            ax.plot(
-                [a[0], b[0]],
-                [a[1], b[1]],
-                color="#9ab",
-                lw=0.4,
-                zorder=1,
-                label="visibility roadmap" if k == 0 else None,
-            )
-        for name, geom in sorted(derived.geoms.items()):
-            xy = np.asarray(geom.footprint().exterior.coords)
-            ax.fill(
-                xy[:, 0],
-                xy[:, 1],
-                color="#c9b18f" if not geom.is_container else "#8fb3c9",
-                ec="k",
-                lw=0.8,
-                zorder=2,
-            )
-            c = geom.footprint().centroid
-            ax.annotate(
-                name,
-                (c.x, c.y),
-                xytext=(0, 6 if geom.is_container or geom.obj.affordances else -6),
-                textcoords="offset points",
-                fontsize=7,
-                ha="center",
-                va="center",
-                zorder=6,
-            )
+        _draw_world(ax, cached_world(first.request.world))
     samples = [s for r in replies for s in r.samples]
     if samples:
         pts = np.array(samples)
         ax.scatter(pts[:, 0], pts[:, 1], s=6, c="grey", marker="x", zorder=3, label="sampled base poses")
     colours = plt.get_cmap("tab10")
     for i, reply in enumerate(replies):
-        colour = colours(i % 10)
-        base = reply.trajectory.base
-        if len(base) >= 1:
-            xy = np.array([(b[0], b[1]) for b in base])
-            ax.plot(
-                xy[:, 0],
-                xy[:, 1],
-                "-o",
-                color=colour,
-                ms=3,
-                lw=1.8,
-                zorder=4,
-                label=f"{i + 1}: {reply.step}" + ("" if reply.feasible else f" [{reply.stage}]"),
-            )
-        end = reply.end_robot
-        if end is not None and len(base) >= 1:
-            ax.annotate(
-                "",
-                xy=(end.x + 0.25 * math.cos(end.theta), end.y + 0.25 * math.sin(end.theta)),
-                xytext=(end.x, end.y),
-                arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5},
-                zorder=5,
-            )
-            arm_dir = (math.sin(end.theta), -math.cos(end.theta))
-            ax.plot(
-                [end.x, end.x + 0.35 * arm_dir[0]],
-                [end.y, end.y + 0.35 * arm_dir[1]],
-                ":",
-                color=colour,
-                lw=1,
-                zorder=5,
-            )
-            ax.annotate(
-                str(i + 1),
-                (end.x, end.y),
-                xytext=(4, 4),
-                textcoords="offset points",
-                color=colour,
-                fontsize=9,
-                weight="bold",
-                zorder=6,
-            )
-        elif not reply.feasible and reply.request is not None:
-            rb = reply.request.world.robot
-            ax.scatter([rb.x], [rb.y], marker="X", s=60, color=colour, zorder=5)
+        _draw_base_path(ax, i, reply, colours(i % 10))
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title("top-down: base paths (arrows: final heading, dotted: arm direction)")
     ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+
+
+def _draw_world(ax, derived) -> None:
+    """The free-space alley (holes white), the visibility roadmap, and every object's footprint, named."""
+    for i, poly in enumerate(_polys(derived.free_space)):
+        for ring in [poly.exterior, *poly.interiors]:
+            xy = np.asarray(ring.coords)
+            ax.fill(xy[:, 0], xy[:, 1], color="#cfe8cf", alpha=0.5 if ring is poly.exterior else 1.0,
+                    label="free-space alley" if i == 0 and ring is poly.exterior else None, zorder=0)
+        for ring in poly.interiors:
+            xy = np.asarray(ring.coords)
+            ax.fill(xy[:, 0], xy[:, 1], color="white", zorder=0)
+    for k, (a, b) in enumerate(derived.roadmap.edges):
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="#9ab", lw=0.4, zorder=1,
+                label="visibility roadmap" if k == 0 else None)
+    for name, geom in sorted(derived.geoms.items()):
+        xy = np.asarray(geom.footprint().exterior.coords)
+        ax.fill(xy[:, 0], xy[:, 1], color="#c9b18f" if not geom.is_container else "#8fb3c9", ec="k", lw=0.8,
+                zorder=2)
+        c = geom.footprint().centroid
+        ax.annotate(name, (c.x, c.y), xytext=(0, 6 if geom.is_container or geom.obj.affordances else -6),
+                    textcoords="offset points", fontsize=7, ha="center", va="center", zorder=6)
+
+
+def _draw_base_path(ax, index: int, reply: MotionReply, colour) -> None:
+    """One step's base path, its final heading (arrow) and arm direction (dotted); an X where it failed."""
+    base = reply.trajectory.base
+    if len(base) >= 1:
+        xy = np.array([(b[0], b[1]) for b in base])
+        ax.plot(xy[:, 0], xy[:, 1], "-o", color=colour, ms=3, lw=1.8, zorder=4,
+                label=f"{index + 1}: {reply.step}" + ("" if reply.feasible else f" [{reply.stage}]"))
+    end = reply.end_robot
+    if end is not None and len(base) >= 1:
+        ax.annotate("", xy=(end.x + 0.25 * math.cos(end.theta), end.y + 0.25 * math.sin(end.theta)),
+                    xytext=(end.x, end.y), arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.5}, zorder=5)
+        arm_dir = (math.sin(end.theta), -math.cos(end.theta))
+        ax.plot([end.x, end.x + 0.35 * arm_dir[0]], [end.y, end.y + 0.35 * arm_dir[1]], ":", color=colour, lw=1,
+                zorder=5)
+        ax.annotate(str(index + 1), (end.x, end.y), xytext=(4, 4), textcoords="offset points", color=colour,
+                    fontsize=9, weight="bold", zorder=6)
+    elif not reply.feasible and reply.request is not None:
+        rb = reply.request.world.robot
+        ax.scatter([rb.x], [rb.y], marker="X", s=60, color=colour, zorder=5)
 
 
 def _side_view(ax, reply: MotionReply, index: int) -> None:
@@ -152,11 +109,9 @@ def _side_view(ax, reply: MotionReply, index: int) -> None:
     configs = [(start.lift_m, start.extension_m), *traj.pre_arm, *traj.arm]
     derived = cached_world(reply.request.world)
     tip = np.zeros(3)
-    releasing = reply.step.startswith("ungrip")
+    releasing = reply.step.kind == "ungrip"
     if reply.request.world.held is not None and reply.request.world.held_loc is not None and not releasing:
-        from services.motion.primitives import _Step  # the same tool-tip derivation the planner uses
-
-        carried = _Step(reply.request, derived).carried()
+        carried = Snapshot(reply.request, derived).carried()  # the same tool tip the planner uses
         tip = carried.tip_m if carried is not None else tip
     axis = np.array([math.sin(end.theta), -math.cos(end.theta)])
     normal = np.array([math.cos(end.theta), math.sin(end.theta)])

@@ -19,24 +19,18 @@ import networkx as nx
 import numpy as np
 from shapely.geometry.base import BaseGeometry
 
-from services.bus.messages import MotionWorld
-from services.motion import stretch as st
+from services.kernel import stretch as st
+from services.kernel.errors import SceneError, WorldError
+from services.kernel.messages import MotionWorld
+from services.kernel.pose import transform_from_object_pose, transform_from_pose
+from services.kernel.scene import Scene
+from services.kernel.scene_loader import checked_scene
 from services.motion.collision import CollisionWorld
 from services.motion.free_space import free_space_alley
-from services.motion.geometry import (
-    ObjectGeometry,
-    build_geometry,
-    transform_from_object_pose,
-    transform_from_pose,
-)
+from services.motion.geometry import ObjectGeometry, build_geometry
 from services.motion.roadmap import visibility_roadmap
-from services.scene.model import Scene
 
 CACHE_SIZE = 32
-
-
-class WorldError(ValueError):
-    """The request's world snapshot cannot be used (bad scene, unreadable mesh)."""
 
 
 @dataclass
@@ -64,9 +58,9 @@ def world_key(world: MotionWorld) -> str:
 def derive_world(world: MotionWorld) -> DerivedWorld:
     """Build the derived world (uncached)."""
     try:
-        scene = msgspec.convert(world.scene, Scene)
-    except msgspec.ValidationError as exc:
-        raise WorldError(f"world.scene is not a valid scene: {exc}") from exc
+        scene = checked_scene(world.scene, source="world.scene", task=False)
+    except SceneError as exc:
+        raise WorldError(str(exc)) from None
     _check_finite(world)
     poses = {o.name: o.pose for o in world.objects}
     geoms: dict[str, ObjectGeometry] = {}

@@ -1,12 +1,13 @@
 """The executive (paper III-B-3/4): plan from the observed world, check, execute, watch, replan.
 
 It runs as one sequential loop in its own thread of the planner service. Its
-inputs arrive from bus callbacks (world state and events from mocap, feedback
-from the bridge, replies from motion); its outputs go out on the bus through a
-``Port`` (plans, motion requests, robot commands, episode status). Everything
-it decides depends on those messages, never on wall-clock time, and every id
-and seed it makes is derived from the plan number and step index, so two runs
-of the same scene ask the same questions and give the same answers.
+inputs arrive in a :class:`~services.planner.mailbox.Mailbox` that bus callbacks
+fill (world state and events from mocap, feedback from the bridge, replies from
+motion); its outputs go out on the bus through a ``Port`` (plans, motion requests,
+robot commands, episode status). Everything it decides depends on those messages,
+never on wall-clock time, and every id and seed it makes is derived from the plan
+number and step index (:mod:`services.kernel.ids`), so two runs of the same scene ask
+the same questions and give the same answers.
 
 It replans from the current state, not the initial one, when a step fails,
 when the motion planner cannot execute a step from where the robot now is,
@@ -14,40 +15,40 @@ when a step's effect is not observed, and when mocap reports a change that
 touches the rest of the plan (an object moved, was removed or lost, or a fact
 such as has_liquid(pot) disappeared). A trajectory in progress whose target
 moved is stopped first.
+
+How a step or a plan ends is a result, not an exception: :class:`Replan` (with its
+cause) or :class:`EpisodeEnd` (with the final state), returned up the loop.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-import queue
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
-import msgspec
-
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.errors import TampError
+from services.kernel.ids import PlanIds
+from services.kernel.scene import Scene
+from services.kernel.step import Step
+from services.planner.deadline_watch import DeadlineWatch
 from services.planner.feasibility import plan_feasible
+from services.planner.mailbox import WATCHED_SERVICES, Mailbox
 from services.planner.plan_message import plan_message
-from services.planner.planner import Planner
-from services.planner.steps import command_for, expected_after, step_objects
+from services.planner.step_commands import command_for, expected_after
+from services.planner.swept_area import Sweep
+from services.planner.symbolic_planner import Planner
 from services.planner.symbolic_state import SymbolicState, goal_holds, goal_literals, state_from_world
-from services.scene.load import scene_to_dict
-from services.scene.model import Scene
+from services.planner.world_view import PlanWatch, live_scene, motion_world
 
 log = logging.getLogger(__name__)
 
 REQUIRED_SERVICES = frozenset({"motion", "bridge", "mocap"})
 MAX_REPLANS = 8
-RELEVANT_EVENTS = ("moved", "removed", "lost", "fact_removed")
-WATCHED_SERVICES = ("bridge", "motion")
-"""Services a step in progress needs: without the bridge the command is lost, without motion the
-executive cannot re-check a changed world, so the robot must not go on blind."""
-WAKE_BACKLOG = 4
-"""World-change wake-ups queued for a waiting step at most (it re-reads the latest world anyway)."""
-MOVED_REPLAN_M = 0.05
-"""An object the rest of the plan uses that is this far from where it was planned with: replan."""
+TERMINAL_FEEDBACK = frozenset({"succeeded", "failed", "stopped"})
+FEEDBACK_POLL_S = 0.05
+"""A step re-checks the world at least this often while its command runs (world changes wake it at once)."""
 
 
 class Port(Protocol):
@@ -70,115 +71,32 @@ class Timeouts:
     """How long mocap may lag behind the bridge (at --speed 0 a drive is a burst of 240 Hz frames)."""
 
 
-class EpisodeEnd(Exception):
+@dataclass(frozen=True)
+class EpisodeEnd:
     """The episode is over: state (succeeded, failed, infeasible) and reason."""
 
-    def __init__(self, state: str, reason: str) -> None:
-        super().__init__(reason)
-        self.state = state
-        self.reason = reason
+    state: str
+    reason: str
 
 
-class Replan(Exception):
+@dataclass(frozen=True)
+class Replan:
     """The current plan no longer holds; cause says why."""
 
-
-@dataclass
-class Inputs:
-    """Thread-safe mailbox of everything the executive listens to."""
-
-    world: m.WorldState | None = None
-    world_cond: threading.Condition = field(default_factory=threading.Condition)
-    events: queue.Queue[m.WorldEvent] = field(default_factory=queue.Queue)
-    feedback: queue.Queue[m.RobotFeedback | None] = field(default_factory=queue.Queue)
-    """Robot feedback, and None when the world changed: a step in progress looks at it at once."""
-    replies: dict[str, m.MotionReply] = field(default_factory=dict)
-    replies_cond: threading.Condition = field(default_factory=threading.Condition)
-    alive_cond: threading.Condition = field(default_factory=threading.Condition)
-    alive: dict[str, bool] = field(default_factory=dict)
-    """Liveliness of every service by name, from its health token (a step watches WATCHED_SERVICES)."""
-    losses: dict[str, int] = field(default_factory=dict)
-    """How often each went away: a command in flight is lost with the bridge, the eyes with motion."""
-    _repeated: tuple[str, str] | None = None
-
-    def on_liveliness(self, service: str, alive: bool) -> None:
-        with self.alive_cond:
-            if self.alive.get(service) and not alive:
-                self.losses[service] = self.losses.get(service, 0) + 1
-            self.alive[service] = alive
-            self.alive_cond.notify_all()
-        self._wake()
-
-    def wait_alive(self, service: str, timeout_s: float) -> bool:
-        with self.alive_cond:
-            return self.alive_cond.wait_for(lambda: self.alive.get(service, False), timeout_s)
-
-    def loss_counts(self) -> dict[str, int]:
-        with self.alive_cond:
-            return {s: self.losses.get(s, 0) for s in WATCHED_SERVICES}
-
-    def on_world_state(self, msg: m.WorldState) -> None:
-        with self.world_cond:
-            # by time, not revision: a restarted mocap counts its revisions from 1 again
-            if self.world is None or msg.header.stamp_ns >= self.world.header.stamp_ns:
-                self.world = msg
-            self.world_cond.notify_all()
-        self._wake()
-
-    def on_world_event(self, msg: m.WorldEvent) -> None:
-        self.events.put(msg)
-        self._wake()
-
-    def _wake(self) -> None:
-        """Tell a waiting step the world changed (a few pending wake-ups are as good as many)."""
-        if self.feedback.qsize() < WAKE_BACKLOG:
-            self.feedback.put(None)
-
-    def on_feedback(self, msg: m.RobotFeedback) -> None:
-        self.feedback.put(msg)
-
-    def on_robot_state(self, msg: m.RobotState) -> None:
-        """The bridge repeats its latest feedback in every state: recovers one lost in a network outage."""
-        last = msg.last_feedback
-        if last is not None and last.status in ("succeeded", "failed", "refused", "stopped"):
-            key = (last.command_id, last.status)
-            if key != self._repeated:
-                self._repeated = key
-                self.feedback.put(last)
-
-    def on_motion_reply(self, msg: m.MotionReply) -> None:
-        with self.replies_cond:
-            self.replies[msg.request_id] = msg
-            self.replies_cond.notify_all()
-
-    def wait_world(self, timeout_s: float, predicate=lambda w: True) -> m.WorldState | None:
-        """The latest world state once ``predicate`` holds for it (None on timeout)."""
-        with self.world_cond:
-            ok = self.world_cond.wait_for(lambda: self.world is not None and predicate(self.world), timeout_s)
-            return self.world if ok else None
-
-    def wait_reply(self, request_id: str, timeout_s: float) -> m.MotionReply | None:
-        with self.replies_cond:
-            ok = self.replies_cond.wait_for(lambda: request_id in self.replies, timeout_s)
-            return self.replies.pop(request_id) if ok else None
+    cause: str
 
 
-def live_scene(scene: Scene, world: m.WorldState) -> Scene:
-    """The scene without the objects the world no longer has (removed ones are absent from it)."""
-    present = {o.name for o in world.objects}
-    return msgspec.structs.replace(scene, objects=[o for o in scene.objects if o.name in present])
+Ending = EpisodeEnd | Replan
+"""How a step, a wait or a plan ended other than by going on."""
 
 
-def motion_world(scene_dict: dict, world: m.WorldState) -> m.MotionWorld:
-    """The motion planner's snapshot of the observed world."""
-    return m.MotionWorld(scene=scene_dict, robot=world.robot, arm=world.arm, objects=list(world.objects),
-                         held=world.held, held_loc=world.held_loc)
+def world_stamp(world: m.WorldState | None, default_ns: int) -> int:
+    """The time base of the latest world state (default_ns before there is one)."""
+    return world.header.stamp_ns if world is not None else default_ns
 
 
-def _handles(step: str, obj: str) -> bool:
-    """Whether ``step`` picks up or releases ``obj`` (which then moves, as it should)."""
-    name, *args = step.split()
-    return name in ("grip", "ungrip") and bool(args) and args[0] == obj
+class MotionUnavailable(TampError):
+    """Motion did not answer a feasibility check: not a verdict on the step, so the loop must not go on."""
 
 
 class Executive:
@@ -193,67 +111,73 @@ class Executive:
         self.seed = seed
         self.planner = planner or Planner()
         self.t = timeouts or Timeouts()
-        self.inputs = Inputs()
+        self.inputs = Mailbox()
         self.stop = stop or threading.Event()
         self.episode_id = f"{scene.name}-seed{seed}"
         self.plan_id = -1
-        self.plan: list[str] = []
+        self.watch = PlanWatch()
         self._checks = 0
         self._previous: SymbolicState | None = None
-        self._planned_at: dict[str, tuple[float, float, float]] = {}
+        self._objects = {obj.name: obj for obj in scene.objects}
+        self.deadlines = DeadlineWatch(scene)
+        self._ran_ns: tuple[int, int, bool] | None = None
+        """The running command's first and latest feedback (time base) and whether that ended it; None:
+        no feedback yet, or refused (it never ran)."""
+        self._durations: list[float] = []  # the current plan's motion durations (s), for deadline forecasts
+
+    @property
+    def plan(self) -> list[Step]:
+        return self.watch.plan
+
+    @property
+    def ids(self) -> PlanIds:
+        return PlanIds(self.episode_id, self.plan_id)
 
     # -- outputs -------------------------------------------------------------
 
     def status(self, state: str, *, step_index: int = -1, reason: str = "", goal: bool = False) -> None:
-        step = self.plan[step_index] if 0 <= step_index < len(self.plan) else ""
+        step = self.plan[step_index] if 0 <= step_index < len(self.plan) else None
         self.port.publish(m.EPISODE_STATUS, m.EpisodeStatus(
             episode_id=self.episode_id, state=state, step_index=step_index, step=step, plan=list(self.plan),
-            reason=reason, goal_holds=goal))
+            reason=reason, goal_holds=goal, collisions=self.inputs.collisions,
+            deadlines=self.deadlines.statuses()))
 
-    def _motion(self, request_id: str, step: str, mode: str, seed: int, world: m.MotionWorld) -> m.MotionReply:
+    def _motion(self, request_id: str, step: Step, mode: str, seed: int,
+                world: m.MotionWorld) -> m.MotionReply | EpisodeEnd:
         """Ask motion and wait; the request is sent again now and then, so a restarted motion answers it.
 
         Motion is pure, so a repeated request (same id) gets the same reply; the first one counts.
         """
         request = m.MotionRequest(request_id=request_id, step=step, mode=mode, seed=seed, world=world)
-        reply = None
         waited = 0.0
-        while reply is None and waited < self.t.motion_s and not self.stop.is_set():
+        while waited < self.t.motion_s and not self.stop.is_set():
             self.port.publish(m.MOTION_REQUEST, request)
             reply = self.inputs.wait_reply(request_id, self.t.motion_resend_s)
+            if reply is not None:
+                return reply
             waited += self.t.motion_resend_s
-        if reply is None:
-            raise EpisodeEnd("failed", f"no motion reply to {request_id} ({step!r}) within {self.t.motion_s:.0f} s")
+        return EpisodeEnd("failed", f"no motion reply to {request_id} ('{step}') within {self.t.motion_s:.0f} s")
+
+    def check_step(self, step: Step, world: m.MotionWorld, seed: int) -> m.MotionReply:
+        """The feasibility loop's motion check, over the bus (simulation mode).
+
+        No answer is no verdict: MotionUnavailable unwinds the loop, and the episode fails with why.
+        """
+        self._checks += 1
+        reply = self._motion(self.ids.check(self._checks), step, "simulate", seed, world)
+        if isinstance(reply, EpisodeEnd):
+            raise MotionUnavailable(reply.reason)
         return reply
 
-    def check_step(self, step: str, world: m.MotionWorld, seed: int) -> m.MotionReply:
-        """The feasibility loop's motion check, over the bus (simulation mode)."""
-        self._checks += 1
-        return self._motion(f"{self.episode_id}/p{self.plan_id}/check{self._checks}", step, "simulate",
-                            seed, world)
+    def _stop_robot(self) -> None:
+        self.port.publish(m.ROBOT_COMMAND, m.RobotCommand(command_id=self.ids.stop(), kind="stop"))
 
     # -- the episode -----------------------------------------------------------
 
     def run(self) -> EpisodeEnd:
         """Plan and execute until the goal holds or it cannot; the robot is left stopped."""
         try:
-            world = self.inputs.wait_world(self.t.world_s)
-            if world is None:
-                raise EpisodeEnd("failed", f"no world state from mocap within {self.t.world_s:.0f} s")
-            self.port.publish(m.SCENE, m.SceneMsg(episode_id=self.episode_id, scene=scene_to_dict(self.scene)))
-            self.port.publish(m.TASK, m.TaskMsg(episode_id=self.episode_id, goal=list(self.scene.task.goal),
-                                                constraints=msgspec.to_builtins(self.scene.task.constraints)))
-            cause = "initial"
-            for _ in range(MAX_REPLANS + 1):
-                try:
-                    self._plan_and_execute(cause)
-                except Replan as why:
-                    cause = str(why)
-                    continue
-                raise AssertionError("unreachable: _plan_and_execute ends by Replan or EpisodeEnd")
-            raise EpisodeEnd("failed", f"gave up after {MAX_REPLANS} replans (last cause: {cause})")
-        except EpisodeEnd as ended:
-            end = ended
+            end = self._episode()
         except Exception as exc:  # noqa: BLE001 - e.g. a world state naming unknown objects makes invalid PDDL
             # the episode must still end with a status: a dead thread would leave `tamp up` waiting forever
             log.exception("episode %s: planner error", self.episode_id)
@@ -264,169 +188,199 @@ class Executive:
         self.status(end.state, reason=end.reason, goal=end.state == "succeeded")
         return end
 
+    def _episode(self) -> EpisodeEnd:
+        first = self.inputs.wait_world(self.t.world_s)
+        if first is None:
+            return EpisodeEnd("failed", f"no world state from mocap within {self.t.world_s:.0f} s")
+        self._met(self._symbolic(first))
+        self.port.publish(m.SCENE, m.SceneMsg(episode_id=self.episode_id, scene=self.scene))
+        self.port.publish(m.TASK, m.TaskMsg(episode_id=self.episode_id, goal=list(self.scene.task.goal),
+                                            constraints=m.to_builtins(self.scene.task.constraints)))
+        cause = "initial"
+        for _ in range(MAX_REPLANS + 1):
+            ending = self._plan_and_execute(cause)
+            if isinstance(ending, EpisodeEnd):
+                return ending
+            cause = ending.cause
+        return EpisodeEnd("failed", f"gave up after {MAX_REPLANS} replans (last cause: {cause})")
+
     def _symbolic(self, world: m.WorldState) -> SymbolicState:
         state = state_from_world(self.scene, world.facts, world.held, world.held_loc, self._previous)
         self._previous = state
         return state
 
-    def _plan_and_execute(self, cause: str) -> None:
+    def _plan_and_execute(self, cause: str) -> Ending:
         world = self.inputs.wait_world(self.t.world_s)
-        assert world is not None
-        self._drain_events()
+        assert world is not None  # the episode started with one, and the latest is kept
+        self.inputs.drain_events()
         state = self._symbolic(world)
+        self._met(state)  # a step that failed may still have made a deadline's literal true
+        missed = self.deadlines.missed()
+        if missed:
+            return EpisodeEnd("infeasible", missed)
         if goal_holds(self.scene, state):
-            raise EpisodeEnd("succeeded", "goal holds")
-        scene = live_scene(self.scene, world)
+            return self._succeeded()
+        scene = self.deadlines.remaining(live_scene(self.scene, world))
         missing = sorted(set(self._goal_objects()) - {o.name for o in scene.objects})
         if missing:
-            raise EpisodeEnd("infeasible", f"goal object(s) no longer in the world: {', '.join(missing)}")
+            return EpisodeEnd("infeasible", f"goal object(s) no longer in the world: {', '.join(missing)}")
         self.plan_id += 1
-        self.plan = []
-        self._planned_at = {o.name: o.pose.position for o in world.objects}
+        self.watch = PlanWatch(planned_at={o.name: o.pose.position for o in world.objects})
         self.status("planning", reason=cause)
-        scene_dict = scene_to_dict(scene)
         seed = self.seed + 1000 * self.plan_id
-        result = plan_feasible(scene, self.check_step, mode=self.mode, state=state, seed=seed,
-                               planner=self.planner, start=motion_world(scene_dict, world))
+        try:
+            result = plan_feasible(scene, self.check_step, mode=self.mode, state=state, seed=seed,
+                                   planner=self.planner, start=motion_world(scene, world))
+        except MotionUnavailable as exc:
+            return EpisodeEnd("failed", str(exc))
         plan = plan_message(result, episode_id=self.episode_id, plan_id=self.plan_id, state=state,
                             cause=cause, world_revision=world.revision)
         plan.mode, plan.seed = self.mode, seed
         self.port.publish(m.PLAN, plan)
         if result.status != "solved":
-            raise EpisodeEnd("infeasible", result.reason or "no plan")
-        self.plan = list(result.plan)
+            why = result.reason or "no plan"
+            if self.deadlines.deadlines and self.deadlines.steps_done:
+                why = f"{why} ({self.deadlines.explain()})"
+            return EpisodeEnd("infeasible", why)
+        self.watch.plan = list(result.plan)
+        self._durations = [r.duration_s for r in result.motions]
         for index, step in enumerate(self.plan):
-            self._execute(index, step, scene_dict)
+            ending = self._execute(index, step, scene)
+            if ending is not None:
+                return ending
         final = self.inputs.wait_world(self.t.effect_s, lambda w: goal_holds(self.scene, self._symbolic(w)))
         if final is None:
-            raise Replan("plan finished but the goal is not observed")
-        raise EpisodeEnd("succeeded", "goal holds")
+            return Replan("plan finished but the goal is not observed")
+        return self._succeeded()
 
-    def _execute(self, index: int, step: str, scene_dict: dict) -> None:
-        self._check_events(index)
+    def _execute(self, index: int, step: Step, scene: Scene) -> Ending | None:
+        """Run one step: its motion from where the robot is, its command, then its effect in the world."""
+        changed = self.world_change(index)
+        if changed:
+            return Replan(changed)
         self.status("executing", step_index=index)
         world = self.inputs.world
         assert world is not None
-        reply = self._motion(f"{self.episode_id}/p{self.plan_id}/exec{index}", step, "execute",
-                             self.seed + 1000 * self.plan_id + 500 + index, motion_world(scene_dict, world))
+        reply = self._motion(self.ids.execute(index), step, "execute", self.seed + 1000 * self.plan_id + 500 + index,
+                             motion_world(scene, world))
+        if isinstance(reply, EpisodeEnd):
+            return reply
         if not reply.feasible:
-            raise Replan(f"motion infeasible for {step!r} from the current state: {reply.stage} {reply.reason}")
-        command_id = f"{self.episode_id}/p{self.plan_id}/s{index}"
+            return Replan(f"motion infeasible for '{step}' from the current state: {reply.stage} {reply.reason}")
+        command_id = self.ids.command(index)
         losses = self.inputs.loss_counts()
+        self.watch.start_step(Sweep(world.robot, world.arm, reply.trajectory), world, self._objects)
         self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
-        done_ns = self._await_feedback(command_id, index, step, losses)
+        self._ran_ns = None
+        done = self.await_command(command_id, index, step, losses)
+        self.watch.end_step()
+        if self._ran_ns is not None:  # a step stopped by the executive ran until the world last showed it
+            start_ns, end_ns, ended = self._ran_ns
+            self.deadlines.command_ran(start_ns, end_ns if ended else max(end_ns, world_stamp(self.inputs.world, 0)))
+        if not isinstance(done, int):
+            return done
         # The world as mocap saw it once the step had ended; the effect must show in it.
-        observed = self.inputs.wait_world(self.t.catch_up_s, lambda w: w.header.stamp_ns >= done_ns)
+        observed = self.inputs.wait_world(self.t.catch_up_s, lambda w: w.header.stamp_ns >= done)
         if observed is None:
-            raise EpisodeEnd("failed",
-                             f"mocap showed no world state after {step!r} within {self.t.catch_up_s:.0f} s")
+            return EpisodeEnd("failed",
+                              f"mocap showed no world state after '{step}' within {self.t.catch_up_s:.0f} s")
         why = expected_after(step, observed)
-        if why:
-            observed = self.inputs.wait_world(self.t.effect_s, lambda w: not expected_after(step, w))
-            if observed is None:
-                raise Replan(f"effect of {step!r} not observed: {why}")
+        if why and self.inputs.wait_world(self.t.effect_s, lambda w: not expected_after(step, w)) is None:
+            return Replan(f"effect of '{step}' not observed: {why}")
+        return self._deadlines_after(index, scene)
 
-    def _await_feedback(self, command_id: str, index: int, step: str, losses: dict[str, int]) -> int:
-        """Wait for the command's outcome; returns the time base stamp of its success.
+    def _succeeded(self) -> EpisodeEnd:
+        """The goal holds: the episode succeeded, unless a deadline's literal never held on the way."""
+        unmet = [d.literal for d, st in zip(self.deadlines.deadlines, self.deadlines.statuses(), strict=True)
+                 if st.state != "met"]
+        if unmet:
+            return EpisodeEnd("failed", f"goal holds, but deadline(s) {', '.join(unmet)} were never met")
+        return EpisodeEnd("succeeded", "goal holds")
+
+    def _met(self, state: SymbolicState) -> None:
+        for line in self.deadlines.observe(state):
+            log.info("episode %s: %s", self.episode_id, line)
+
+    def _deadlines_after(self, index: int, scene: Scene) -> Ending | None:
+        """After step ``index`` succeeded: mark what the world now shows, and judge the rest.
+
+        A deadline past its bound ends the episode; one the rest of the plan would miss
+        (a failed grip or a slow step delayed it) makes the executive replan for what is left.
+        """
+        world = self.inputs.world
+        assert world is not None
+        state = self._symbolic(world)
+        self._met(state)
+        if not self.deadlines.deadlines:
+            return None
+        missed = self.deadlines.missed()
+        if missed:
+            return EpisodeEnd("infeasible", missed)
+        late = self.deadlines.late(scene, state, self.plan[index + 1:], self._durations[index + 1:])
+        return Replan(late) if late else None
+
+    def await_command(self, command_id: str, index: int, step: Step, losses: dict[str, int]) -> int | Ending:
+        """Wait for the command's outcome: the time base stamp of its success, or how it ended.
 
         losses: the services' loss counts when the command was sent. If the bridge went
         away meanwhile (killed, or the network between us broke) the command may be lost
         with it; if motion went away, a change of the world could not be re-checked. Either
         way the robot is stopped, and once the service is back the rest is replanned from
-        wherever the world now is.
+        wherever the world now is. A change of the world that touches the rest of the plan
+        stops the robot and replans too.
         """
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():
-                raise EpisodeEnd("failed", "planner stopped")
+                return EpisodeEnd("failed", "planner stopped")
             now_losses = self.inputs.loss_counts()
             for service in WATCHED_SERVICES:
                 if now_losses[service] != losses[service]:
-                    self._service_lost(service, step)
-            try:
-                fb = self.inputs.feedback.get(timeout=0.05)
-            except queue.Empty:
-                waited += 0.05
-                fb = None
-            if fb is None:  # the world changed (or a quiet 50 ms passed): does the rest still hold?
-                try:
-                    self._check_events(index, during=True)
-                except Replan as why:
+                    return self._service_lost(service, step)
+            fb = self.inputs.next_feedback(FEEDBACK_POLL_S)
+            if fb is None:  # the world changed (or a quiet poll passed): does the rest still hold?
+                waited += FEEDBACK_POLL_S
+                changed = self.world_change(index, during=True)
+                if changed:
                     self._stop_robot()
-                    raise Replan(f"{why} (during {step!r})") from None
+                    return Replan(f"{changed} (during '{step}')")
                 continue
             if fb.command_id != command_id:
                 continue
+            if fb.status != "refused":
+                start = self._ran_ns[0] if self._ran_ns else fb.header.stamp_ns
+                self._ran_ns = (start, fb.header.stamp_ns, fb.status in TERMINAL_FEEDBACK)
             if fb.status == "succeeded":
                 return fb.header.stamp_ns
             if fb.status in ("refused", "failed", "stopped"):
-                raise Replan(f"step {step!r} {fb.status}: {fb.reason}")
-        raise EpisodeEnd("failed", f"no result for {step!r} within {self.t.step_s:.0f} s")
+                return Replan(f"step '{step}' {fb.status}: {fb.reason}")
+        return EpisodeEnd("failed", f"no result for '{step}' within {self.t.step_s:.0f} s")
 
-    def _service_lost(self, service: str, step: str) -> None:
+    def _service_lost(self, service: str, step: Step) -> Ending:
         """``service`` vanished during ``step``: stop the robot, wait for the service, replan."""
         if service != "bridge":
             self._stop_robot()  # the bridge is there to hear it; a lost bridge stopped the robot with it
         if not self.inputs.wait_alive(service, self.t.services_s):
-            raise EpisodeEnd("failed", f"{service} went away during {step!r} and was not back within "
-                             f"{self.t.services_s:.0f} s")
+            return EpisodeEnd("failed", f"{service} went away during '{step}' and was not back within "
+                              f"{self.t.services_s:.0f} s")
         self._stop_robot()
-        raise Replan(f"{service} lost during {step!r}; it is back")
+        return Replan(f"{service} lost during '{step}'; it is back")
 
     # -- watching the world -----------------------------------------------------
 
     def _goal_objects(self) -> list[str]:
         return [a for lit in goal_literals(self.scene) for a in lit.args]
 
-    def _relevant_event(self, index: int) -> m.WorldEvent | None:
-        """The first queued event that touches steps index.. of the plan (others are discarded)."""
-        touched = set().union(*(step_objects(s) for s in self.plan[index:])) if self.plan else set()
+    def world_change(self, index: int, *, during: bool = False) -> str:
+        """Why the rest of the plan from step ``index`` no longer holds ("" if it does).
+
+        Both the queued events and the latest world state are looked at, because they
+        travel on different keys and may arrive in either order; the world state alone
+        decides for objects that moved or vanished. Events that do not matter are dropped.
+        """
         world = self.inputs.world
         held = world.held if world is not None else None
-        while True:
-            try:
-                event = self.inputs.events.get_nowait()
-            except queue.Empty:
-                return None
-            if event.kind not in RELEVANT_EVENTS or event.object == held:
-                continue
-            if event.kind == "moved" and index < len(self.plan) and _handles(self.plan[index], event.object):
-                continue  # the object this grip/ungrip is handling moves because of it
-            if event.kind == "fact_removed" and not event.detail.startswith("has_"):
-                continue  # where the gripper is, what is inside what: consequences of our own steps
-            if event.object in touched:
-                return event
-
-    def _check_events(self, index: int, *, during: bool = False) -> None:
-        """Before a step: replan if mocap reported, or the world state shows, a change the rest relies on.
-
-        Both are checked because events and states travel on different keys and may arrive
-        in either order; the world state alone decides for objects that moved or vanished.
-        """
-        event = self._relevant_event(index)
-        if event is not None:
-            raise Replan(f"world changed: {event.kind} {event.object} {event.detail}".strip())
-        world = self.inputs.world
-        if world is None:
-            return
-        now = {o.name: o.pose.position for o in world.objects}
-        # objects this plan has picked up by now move because of it
-        done = self.plan[: index + 1] if during else self.plan[:index]
-        # (a plan made with the tool in hand has no grip of it, but its ungrip drops it all the same)
-        handled = {s.split()[1] for s in done if s.split()[0] in ("grip", "ungrip")} | {world.held}
-        for name in sorted(set().union(*(step_objects(s) for s in self.plan[index:]))):
-            if name in handled or name not in self._planned_at:
-                continue
-            if name not in now:
-                raise Replan(f"world changed: removed {name} no longer present")
-            moved = math.dist(now[name], self._planned_at[name])
-            if moved > MOVED_REPLAN_M:
-                raise Replan(f"world changed: moved {name} {moved:.3f} m")
-
-    def _drain_events(self) -> None:
-        while not self.inputs.events.empty():
-            self.inputs.events.get_nowait()
-
-    def _stop_robot(self) -> None:
-        self.port.publish(m.ROBOT_COMMAND, m.RobotCommand(command_id=f"{self.episode_id}/stop{self.plan_id}",
-                                                          kind="stop"))
+        while (event := self.inputs.next_event()) is not None:
+            if self.watch.event_matters(event, index, held):
+                return f"world changed: {event.kind} {event.object} {event.detail}".strip()
+        return self.watch.change_in(world, index, during=during) if world is not None else ""

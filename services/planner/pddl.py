@@ -8,11 +8,10 @@ deterministic on identical input, the same plan).
 Encoding choices the paper leaves open:
 
 - ``at(?o ?l)`` is the robot's one location. While carrying, ``move`` takes the
-  robot from its held object's grasp point ``at(h hl)`` to a destination, and
-  ``do_a``/``cease_a`` hand it back to ``at(h hl)``: geometrically the gripper is
-  always at the held object's grasp point, so this is true, and it keeps
-  ``move`` ground without a "from" parameter (the paper prints
-  ``move ladle loc1 pot loc1`` with the held object first).
+  held object's tip from wherever it is to a destination (the paper prints
+  ``move ladle loc1 pot loc1`` with the held object and its grasp first), and
+  ``do_a``/``cease_a`` hand the location back to ``at(h hl)``: geometrically the
+  gripper is always at the held object's grasp point, so this is true.
 - ``held_at(?o ?l)`` records the grasp location; ``has_loc(?o ?l)`` and
   ``loc_<a>(?o ?l)`` say which manipulation points an object has and for which
   affordance (the k-th affordance entry is ``loc<k>``).
@@ -20,19 +19,44 @@ Encoding choices the paper leaves open:
   interact, with ``idle`` standing for the empty gripper: ``gofromto F T`` is
   blocked by (F, T) and (idle, T), ``grip O`` by (idle, O), ``move H D`` by
   (H, D), ``do_a R S`` by (R, S), ``cease_a S R`` by (S, R).
+- ``banned_<kind>(...)`` forbid one action kind only (the feasibility loop's
+  "action" mode): ``banned_move(H hl D dl)`` the move of H at hl to D's dl and
+  nothing else, ``banned_gofromto(F fl T tl)`` one gofromto, ``banned_reach(T tl)``
+  every gofromto to T's tl, ``banned_grip(O l)``, ``banned_ungrip(O C)`` letting go
+  of O with its tip in C, ``banned_do_a``/``banned_cease_a`` with the step's arguments.
+
+Physically sensible steps (see :mod:`services.planner.resting`):
+
+- ``ungrip`` needs ``(releasable)``: the held tool's tip is in a container that
+  receives it. ``move H hl D dl`` sets it exactly when ``receives(D H)`` (and
+  letting go of H in D is not banned), clears it otherwise; ``do``/``cease`` leave
+  it (the tip stays where the move put it); ``grip`` and ``ungrip`` clear it. Its
+  conditions are static facts, so Fast Downward's grounding turns them into plain
+  effects: the search sees no conditional effect.
+- ``ungrip O l`` (printed ``ungrip O``, the paper's step: l is where O is held) leaves the robot
+  at ``at(O l)``: the open gripper is where it let go, not at the container O's tip rests in, so gripping that
+  container next needs a ``gofromto`` to its own grasp point.
+- ``gofromto`` goes only to an ``approachable`` object: one the robot can carry
+  (to grasp it) or a container (above it).
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable
 
-from services.planner.symbolic_state import SymbolicState, initial_state, loc_name
-from services.scene.goal import parse_goal
-from services.scene.load import IDLE, derive_can_carry
-from services.scene.model import Scene
+from services.kernel.goal import parse_goal
+from services.kernel.scene import IDLE, Scene
+from services.kernel.scene_loader import derive_can_carry
+from services.kernel.step import loc_name
+from services.planner import step_deadlines as deadlines
+from services.planner.resting import approachable, receives
+from services.planner.symbolic_state import SymbolicState, initial_state
 
 DOMAIN_NAME = "affordance-tamp"
-REQUIREMENTS = "(:requirements :strips :typing :negative-preconditions :conditional-effects :action-costs)"
+_LOC = re.compile(r"^loc[1-9][0-9]*$")
+REQUIREMENTS = ("(:requirements :strips :typing :negative-preconditions :disjunctive-preconditions "
+                ":conditional-effects :action-costs)")
 
 
 def affordance_names(scene: Scene) -> list[str]:
@@ -49,13 +73,14 @@ def relevant_objects(scene: Scene, state: SymbolicState) -> list[str]:
     """Planning objects that can matter for the goal, sorted.
 
     Steps only change has_<a> facts of the affordance a they name, so an object
-    none of whose affordances the goal mentions can only add steps to a plan -
+    none of whose affordances the goal (or a deadline) mentions can only add steps to a plan -
     unless the goal names it, or the robot is at it or holds it. Dropping the
     others keeps every optimal plan and shrinks grounding (quadratic in objects).
     """
-    kinds = {lit.affordance for lit in (parse_goal(t) for t in scene.task.goal) if lit.affordance}
-    named = {arg for t in scene.task.goal for arg in parse_goal(t).args}
-    keep = named | {state.at[0]} | ({state.held} if state.held else set())
+    texts = [*scene.task.goal, *(d.literal for d in scene.task.constraints.within)]
+    kinds = {lit.affordance for lit in (parse_goal(t) for t in texts) if lit.affordance}
+    named = {arg for t in texts for arg in parse_goal(t).args}
+    keep = named | {state.at[0]} | ({state.held, state.tip_at} - {None} if state.held else set())
     return sorted(
         obj.name for obj in scene.objects
         if obj.affordances and (obj.name in keep or any(a.name in kinds for a in obj.affordances))
@@ -78,16 +103,30 @@ def domain_pddl(scene: Scene) -> str:
         "(man_disable ?o1 - obj ?o2 - obj)",
         "(has_loc ?o - obj ?l - loc)",
         "(held_at ?o - obj ?l - loc)",
+        "(receives ?c - obj ?o - obj)",
+        "(approachable ?o - obj)",
+        "(releasable)",
+        "(banned_reach ?t - obj ?tl - loc)",
+        "(banned_gofromto ?f - obj ?fl - loc ?t - obj ?tl - loc)",
+        "(banned_grip ?o - obj ?l - loc)",
+        "(banned_move ?h - obj ?hl - loc ?d - obj ?dl - loc)",
+        "(banned_ungrip ?o - obj ?c - obj)",
     ]
     for a in affs:
-        preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)"]
+        preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)",
+                  f"(banned_do_{a} ?r - obj ?rl - loc ?s - obj ?sl - loc)",
+                  f"(banned_cease_{a} ?s - obj ?sl - loc ?r - obj ?rl - loc)"]
+    preds += deadlines.domain_predicates(scene)
     actions = [_GOFROMTO, _MOVE, _GRIP, _UNGRIP]
     for a in affs:
         actions += [_do_action(a), _cease_action(a)]
+    counted = bool(deadlines.step_deadlines(scene))
+    if counted:
+        actions = [deadlines.with_counter(a) for a in actions] + deadlines.bookkeeping_actions(scene)
     lines = [
         f"(define (domain {DOMAIN_NAME})",
         f"  {REQUIREMENTS}",
-        "  (:types obj loc)",
+        "  (:types obj loc stepnum)" if counted else "  (:types obj loc)",
         f"  (:constants {IDLE} - obj)",
         "  (:predicates",
         *(f"    {p}" for p in preds),
@@ -103,27 +142,32 @@ _COST = "(increase (total-cost) 1)"
 
 _GOFROMTO = f"""  (:action gofromto
     :parameters (?from - obj ?fl - loc ?to - obj ?tl - loc)
-    :precondition (and (not (is_robot_carrying)) (at ?from ?fl) (has_loc ?to ?tl)
-                       (not (man_disable ?from ?to)) (not (man_disable {IDLE} ?to)))
+    :precondition (and (not (is_robot_carrying)) (at ?from ?fl) (has_loc ?to ?tl) (approachable ?to)
+                       (not (man_disable ?from ?to)) (not (man_disable {IDLE} ?to))
+                       (not (banned_reach ?to ?tl)) (not (banned_gofromto ?from ?fl ?to ?tl)))
     :effect (and (not (at ?from ?fl)) (at ?to ?tl) {_COST}))"""
 
 _MOVE = f"""  (:action move
     :parameters (?from - obj ?fl - loc ?to - obj ?tl - loc)
-    :precondition (and (is_robot_carrying) (gripped ?from) (held_at ?from ?fl) (at ?from ?fl)
-                       (has_loc ?to ?tl) (not (man_disable ?from ?to)))
-    :effect (and (not (at ?from ?fl)) (at ?to ?tl) {_COST}))"""
+    :precondition (and (is_robot_carrying) (gripped ?from) (held_at ?from ?fl)
+                       (has_loc ?to ?tl) (not (man_disable ?from ?to)) (not (banned_move ?from ?fl ?to ?tl)))
+    :effect (and (forall (?x - obj ?xl - loc) (not (at ?x ?xl))) (at ?to ?tl)
+                 (when (and (receives ?to ?from) (not (banned_ungrip ?from ?to))) (releasable))
+                 (when (or (not (receives ?to ?from)) (banned_ungrip ?from ?to)) (not (releasable)))
+                 {_COST}))"""
 
 _GRIP = f"""  (:action grip
     :parameters (?o - obj ?l - loc)
     :precondition (and (not (gripped ?o)) (not (is_robot_carrying)) (at ?o ?l) (can_carry ?o)
-                       (has_loc ?o ?l) (not (man_disable {IDLE} ?o)))
-    :effect (and (gripped ?o) (is_robot_carrying) (held_at ?o ?l) {_COST}))"""
+                       (has_loc ?o ?l) (not (man_disable {IDLE} ?o)) (not (banned_grip ?o ?l)))
+    :effect (and (gripped ?o) (is_robot_carrying) (held_at ?o ?l) (not (releasable)) {_COST}))"""
 
 _UNGRIP = f"""  (:action ungrip
-    :parameters (?o - obj)
-    :precondition (and (gripped ?o))
-    :effect (and (not (gripped ?o)) (not (is_robot_carrying))
-                 (forall (?l - loc) (not (held_at ?o ?l))) {_COST}))"""
+    :parameters (?o - obj ?l - loc)
+    :precondition (and (gripped ?o) (held_at ?o ?l) (releasable))
+    :effect (and (not (gripped ?o)) (not (is_robot_carrying)) (not (releasable))
+                 (forall (?x - obj ?xl - loc) (not (at ?x ?xl))) (at ?o ?l)
+                 (not (held_at ?o ?l)) {_COST}))"""
 
 
 def _do_action(a: str) -> str:
@@ -131,7 +175,7 @@ def _do_action(a: str) -> str:
     return f"""  (:action do_{a}
     :parameters (?r - obj ?rl - loc ?s - obj ?sl - loc)
     :precondition (and (gripped ?r) (held_at ?r ?rl) (at ?s ?sl) (loc_{a} ?r ?rl) (loc_{a} ?s ?sl)
-                       (able_{a} ?r) (has_{a} ?s) (not (man_disable ?r ?s)))
+                       (able_{a} ?r) (has_{a} ?s) (not (man_disable ?r ?s)) (not (banned_do_{a} ?r ?rl ?s ?sl)))
     :effect (and (has_{a} ?r) (not (at ?s ?sl)) (at ?r ?rl) {_COST}))"""
 
 
@@ -140,15 +184,21 @@ def _cease_action(a: str) -> str:
     return f"""  (:action cease_{a}
     :parameters (?s - obj ?sl - loc ?r - obj ?rl - loc)
     :precondition (and (gripped ?s) (held_at ?s ?sl) (at ?r ?rl) (loc_{a} ?s ?sl) (loc_{a} ?r ?rl)
-                       (has_{a} ?s) (able_{a} ?r) (not (man_disable ?s ?r)))
+                       (has_{a} ?s) (able_{a} ?r) (not (man_disable ?s ?r)) (not (banned_cease_{a} ?s ?sl ?r ?rl)))
     :effect (and (has_{a} ?r) (not (has_{a} ?s)) (not (at ?r ?rl)) (at ?s ?sl) {_COST}))"""
 
 
+Ban = tuple[str, ...]
+"""A banned_<kind> fact as (predicate, *arguments), e.g. ("banned_move", "ladle", "loc1", "spoon", "loc1")."""
+
+
 def problem_facts(scene: Scene, state: SymbolicState | None = None,
-                  extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False) -> list[str]:
+                  extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False,
+                  banned: Iterable[Ban] = ()) -> list[str]:
     """The initial facts of the problem as PDDL atoms "(pred a b)", sorted, without duplicates.
 
     prune: leave out objects irrelevant to the goal (see :func:`relevant_objects`).
+    banned: banned_<kind> facts (the action mode's constraints).
     """
     state = state if state is not None else initial_state(scene)
     objects = set(relevant_objects(scene, state) if prune else planning_objects(scene)) | {IDLE}
@@ -164,25 +214,33 @@ def problem_facts(scene: Scene, state: SymbolicState | None = None,
             facts.add((f"loc_{aff.name}", obj.name, loc_name(k)))
             if aff.able:
                 facts.add((f"able_{aff.name}", obj.name))
+    facts |= {("receives", c, o) for c, o in receives(scene) if c in objects and o in objects}
+    facts |= {("approachable", o) for o in approachable(scene) if o in objects}
     affs = set(affordance_names(scene))
     for obj, names in state.has.items():
         if obj in objects:
             facts.update((f"has_{a}", obj) for a in names if a in affs)
+    bans = {tuple(b) for b in banned}
     if state.held is not None:
         facts.update({("gripped", state.held), ("is_robot_carrying",)})
         if state.held_loc is not None:
             facts.add(("held_at", state.held, state.held_loc))
+        if ("receives", state.tip_at, state.held) in facts and ("banned_ungrip", state.held, state.tip_at) not in bans:
+            facts.add(("releasable",))
     for a, b in sorted(set(state.disabled) | set(extra_disable)):
         if a in objects and b in objects:
             facts.add(("man_disable", a, b))
+    facts |= {ban for ban in bans if all(arg in objects for arg in ban[1:] if not _LOC.match(arg))}
     return ["(" + " ".join(f) + ")" for f in sorted(facts)]
 
 
 def problem_pddl(scene: Scene, state: SymbolicState | None = None,
-                 extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False) -> str:
+                 extra_disable: Iterable[tuple[str, str]] = (), prune: bool = False,
+                 banned: Iterable[Ban] = ()) -> str:
     """The problem: objects, initial state (from ``state`` or the scene), goal, minimise total-cost.
 
     prune: leave out objects irrelevant to the goal (same optimal plans, faster grounding).
+    banned: banned_<kind> facts (the action mode's constraints).
     """
     state = state if state is not None else initial_state(scene)
     objects = relevant_objects(scene, state) if prune else planning_objects(scene)
@@ -197,13 +255,15 @@ def problem_pddl(scene: Scene, state: SymbolicState | None = None,
         lines.append(f"    {' '.join(objects)} - obj")
     lines += [
         f"    {' '.join(locs)} - loc",
+        *deadlines.problem_objects(scene),
         "  )",
         "  (:init",
         "    (= (total-cost) 0)",
-        *(f"    {f}" for f in problem_facts(scene, state, extra_disable, prune)),
+        *(f"    {f}" for f in problem_facts(scene, state, extra_disable, prune, banned)),
+        *(f"    {f}" for f in deadlines.problem_facts(scene)),
         "  )",
         "  (:goal (and",
-        *(f"    {g}" for g in goal),
+        *(f"    {g}" for g in [*goal, *deadlines.goal_atoms(scene)]),
         "  ))",
         "  (:metric minimize (total-cost))",
         ")",

@@ -6,7 +6,7 @@ so replay can check that the same inputs give the same plan.
 
 from __future__ import annotations
 
-from services.bus.messages import PlanMsg, StepMotion
+from services.kernel.messages import PlanMsg, StepMotion
 from services.planner.feasibility import FeasibilityResult
 from services.planner.symbolic_state import SymbolicState
 

@@ -10,28 +10,23 @@ keep talking to it) until SIGINT/SIGTERM.
 from __future__ import annotations
 
 import argparse
-import sys
 import threading
 from typing import Any
 
 import zenoh
 
-from services.bus import messages as m
 from services.bus.config import add_bus_arguments
 from services.bus.service import run_service
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
 from services.planner.executive import REQUIRED_SERVICES, Executive, Timeouts
-from services.planner.feasibility import MODES
-from services.planner.planner import Planner
-from services.scene.load import SceneError, load_scene
+from services.planner.feasibility import DEFAULT_MODE, MODES
+from services.planner.symbolic_planner import Planner
 
 
 def run_planner(args: argparse.Namespace) -> int:
     """The `tamp planner` command; returns the exit code."""
-    try:
-        scene = load_scene(args.scene)
-    except SceneError as exc:
-        print(f"tamp planner: {exc}", file=sys.stderr)
-        return 2
+    scene = load_scene(args.scene)
     planner = Planner()  # warm: translator imported, search binary located, before any request
     outcome: dict[str, Any] = {}
     holder: dict[str, Any] = {}  # keeps the liveliness subscriber declared
@@ -44,6 +39,7 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_FEEDBACK, executive.inputs.on_feedback)
         bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
+        bus.subscribe(m.SIM_COLLISION, executive.inputs.on_collision)
 
         def on_health(sample: zenoh.Sample) -> None:
             service = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -77,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add `tamp planner`."""
     parser = sub.add_parser("planner", help="run the planner service (plans, checks, executes the task)")
     parser.add_argument("--scene", required=True, help="scene file whose task to run")
-    parser.add_argument("--feasibility", choices=MODES, default="paper",
+    parser.add_argument("--feasibility", choices=MODES, default=DEFAULT_MODE,
                         help="feasibility feedback mode (--mode is the zenoh session mode)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the motion sampling")
     parser.add_argument("--wait", type=float, default=60.0, help="seconds to wait for motion, bridge, mocap")

@@ -11,33 +11,31 @@ effects.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from services.bus.messages import ArmState, BaseState, MotionReply, MotionWorld, ObjectState, Pose
-from services.planner.symbolic_state import SymbolicState, initial_state, loc_index
-from services.scene.model import Scene
+from services.kernel.messages import ArmState, BaseState, MotionReply, MotionWorld, ObjectState, Pose
+from services.kernel.pose import scene_pose
+from services.kernel.scene import Scene
+from services.kernel.step import Step, loc_index
+from services.kernel.stretch import gripper_position
+from services.planner.symbolic_state import SymbolicState, initial_state
+
+if TYPE_CHECKING:  # imported where it is used: the planner process starts without scipy
+    from scipy.spatial.transform import Rotation
 
 
-def _gripper_point(base: BaseState, arm: ArmState) -> np.ndarray:
-    """The gripper point in the world; the motion package's Stretch model when present."""
-    try:
-        from services.motion.stretch import gripper_position
-    except ImportError:  # motion package not installed: the base origin at lift height
-        return np.array([base.x, base.y, arm.lift_m])
-    return np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), dtype=float)
+def _rotation() -> type[Rotation]:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def _gripper_frame(base: BaseState, arm: ArmState) -> tuple[np.ndarray, Rotation]:
     """Gripper frame: origin at the gripper point, oriented like the base (the wrist is locked)."""
-    return _gripper_point(base, arm), Rotation.from_euler("z", base.theta)
-
-
-def _scene_pose(position: Any, rpy: Any) -> Pose:
-    quat = Rotation.from_euler("xyz", rpy).as_quat()  # x, y, z, w
-    return Pose(position=tuple(float(v) for v in position), orientation=tuple(float(v) for v in quat))
+    point = np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), dtype=float)
+    return point, _rotation().from_euler("z", base.theta)
 
 
 @dataclass
@@ -51,12 +49,12 @@ class SimState:
     grasp_position: tuple[float, float, float] | None = None
     grasp_rotation: tuple[float, float, float, float] | None = None
     near: str | None = None
-    history: list[str] = field(default_factory=list)
+    history: list[Step] = field(default_factory=list)
 
     @classmethod
     def initial(cls, scene: Scene, state: SymbolicState | None = None) -> SimState:
         """The scene's start: robot at its pose, arm at defaults, objects where the file puts them."""
-        poses = {obj.name: _scene_pose(obj.pose.position, obj.pose.rpy) for obj in scene.objects}
+        poses = {obj.name: scene_pose(obj.pose) for obj in scene.objects}
         robot = BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
         sim = cls(symbolic=(state or initial_state(scene)).copy(), robot=robot, arm=ArmState(), poses=poses)
         if sim.symbolic.held is not None:
@@ -65,12 +63,22 @@ class SimState:
 
     @classmethod
     def from_motion_world(cls, world: MotionWorld, state: SymbolicState) -> SimState:
-        """Start from a live snapshot (replanning): its robot, arm and object poses, held object attached."""
-        poses = {o.name: o.pose for o in world.objects}
+        """Start from a live snapshot (replanning): its robot, arm and object poses, held object attached.
+
+        An object the snapshot does not list is where the scene puts it (MotionWorld's rule).
+        """
+        poses = {obj.name: scene_pose(obj.pose) for obj in world.scene.objects}
+        poses.update({o.name: o.pose for o in world.objects})
         sim = cls(symbolic=state.copy(), robot=world.robot, arm=world.arm, poses=poses)
         if sim.symbolic.held is not None and sim.symbolic.held in poses:
             sim._attach(sim.symbolic.held)
         return sim
+
+    @classmethod
+    def from_world(cls, world: MotionWorld) -> SimState:
+        """Start from a snapshot alone: what it holds is all the symbolic state the geometry needs."""
+        held_loc = f"loc{world.held_loc}" if world.held is not None and world.held_loc is not None else None
+        return cls.from_motion_world(world, SymbolicState(held=world.held, held_loc=held_loc))
 
     def copy(self) -> SimState:
         """An independent copy (poses are immutable values, dicts and lists copied)."""
@@ -85,24 +93,23 @@ class SimState:
             history=list(self.history),
         )
 
-    def apply(self, step: str, reply: MotionReply | None = None) -> None:
+    def apply(self, step: Step, reply: MotionReply | None = None) -> None:
         """Advance by one step, using the motion reply's end state (None: symbolic only)."""
-        name, *args = step.split()
         held = self.symbolic.held
-        if name == "grip":
-            held = args[0]
+        if step.kind == "grip":
+            held = step.subject
             self._attach(held)
         if reply is not None:
             if reply.end_robot is not None:
                 self.robot = reply.end_robot
             if reply.end_arm is not None:
                 self.arm = reply.end_arm
-        if name == "ungrip":
+        if step.kind == "ungrip":
             self.grasp_position = self.grasp_rotation = None
         elif held is not None:
             self._carry(held)
-        if name in ("gofromto", "move"):
-            self.near = args[2]
+        if step.kind in ("gofromto", "move"):
+            self.near = step.target
         self.symbolic = self.symbolic.apply(step)
         self.history.append(step)
 
@@ -111,7 +118,7 @@ class SimState:
         origin, rot = _gripper_frame(self.robot, self.arm)
         pose = self.poses[obj]
         rel_pos = rot.inv().apply(np.asarray(pose.position) - origin)
-        rel_rot = rot.inv() * Rotation.from_quat(pose.orientation)
+        rel_rot = rot.inv() * _rotation().from_quat(pose.orientation)
         self.grasp_position = tuple(float(v) for v in rel_pos)
         self.grasp_rotation = tuple(float(v) for v in rel_rot.as_quat())
 
@@ -121,14 +128,14 @@ class SimState:
             return
         origin, rot = _gripper_frame(self.robot, self.arm)
         position = origin + rot.apply(np.asarray(self.grasp_position))
-        orientation = (rot * Rotation.from_quat(self.grasp_rotation)).as_quat()
+        orientation = (rot * _rotation().from_quat(self.grasp_rotation)).as_quat()
         self.poses[obj] = Pose(position=tuple(float(v) for v in position),
                                orientation=tuple(float(v) for v in orientation))
 
-    def to_motion_world(self, scene_dict: dict[str, Any]) -> MotionWorld:
+    def to_motion_world(self, scene: Scene) -> MotionWorld:
         """The self-contained snapshot a MotionRequest carries."""
         held = self.symbolic.held
         held_loc = loc_index(self.symbolic.held_loc) if held and self.symbolic.held_loc else None
         objects = [ObjectState(name=n, pose=self.poses[n]) for n in sorted(self.poses)]
-        return MotionWorld(scene=scene_dict, robot=self.robot, arm=self.arm, objects=objects,
+        return MotionWorld(scene=scene, robot=self.robot, arm=self.arm, objects=objects,
                            held=held, held_loc=held_loc)

@@ -5,23 +5,33 @@ translator and writes files on every call; for the small problems of a
 feasibility loop that start-up dominates. Here the translator package is
 imported once and called on the PDDL text, and only the C++ search runs as a
 subprocess, reading the SAS task on stdin in a private temporary directory.
+A solve leaves the next search process started and waiting for its task (a
+feasibility loop and every replan solve again), so loading the binary is not
+on the next solve's path; a process that has died meanwhile is replaced.
 ``solve_cold_cli`` runs the stock driver, as the benchmark's baseline.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import importlib.util
 import io
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
 import threading
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
+
+from services.kernel.errors import TampError
+from services.kernel.step import Step
+from services.planner.step_deadlines import decode_action
 
 SEARCH = "astar(lmcut())"
 """Optimal search: A* with the admissible LM-cut heuristic."""
@@ -30,17 +40,17 @@ SEARCH_UNSOLVABLE_CODES = {11, 12}
 """Search exit codes meaning the task has no plan (unsolvable / exhausted)."""
 
 
-class SolverError(RuntimeError):
+class SolverError(TampError):
     """Fast Downward failed for a reason other than "no plan" (bad PDDL, crash, missing binary)."""
 
 
 @dataclass
 class SolveResult:
-    """status "solved" or "infeasible"; plan steps in lower case ("grip ladle loc1"); cost in units."""
+    """status "solved" or "infeasible"; the plan's steps, parsed; cost in units."""
 
     status: Literal["solved", "infeasible"]
     cost: int = 0
-    plan: list[str] = field(default_factory=list)
+    plan: list[Step] = field(default_factory=list)
     reason: str = ""
 
 
@@ -72,6 +82,10 @@ class WarmSolver:
         self.timeout_s = timeout_s
         self._binary = str(search_binary())
         self._lock = threading.Lock()
+        self._standby_lock = threading.Lock()
+        self._standby: tuple[subprocess.Popen, str] | None = None
+        """A search process already started, waiting on stdin for the next task, and its folder."""
+        atexit.register(_discard_standby, weakref.ref(self))
         from fast_downward.translate import main as translate_main  # the warm part
         from fast_downward.translate import normalize, options, pddl_parser
         from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
@@ -107,11 +121,11 @@ class WarmSolver:
     def solve(self, domain_text: str, problem_text: str) -> SolveResult:
         """Translate in-process, search in a subprocess, return the optimal plan or infeasible.
 
-        The search process is started first, so that its start-up (loading a large
-        binary) overlaps the translation on another core.
+        The search process was started by the previous solve (or is started now, first), so
+        that its start-up (loading a large binary) is not on this solve's path.
         """
-        with tempfile.TemporaryDirectory(prefix="tamp-fd-") as tmp:
-            proc = self._start_search(tmp)
+        proc, tmp = self._search_process()
+        try:
             try:
                 sas, log = self.translate(domain_text, problem_text)
             except BaseException:
@@ -122,11 +136,49 @@ class WarmSolver:
                 _discard(proc)
                 return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
             return self._finish_search(proc, sas, tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+            self._prepare_standby()
 
     def search_sas(self, sas: str) -> SolveResult:
         """Run the search binary on a SAS task and read its plan file."""
-        with tempfile.TemporaryDirectory(prefix="tamp-fd-") as tmp:
-            return self._finish_search(self._start_search(tmp), sas, tmp)
+        proc, tmp = self._search_process()
+        try:
+            return self._finish_search(proc, sas, tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+            self._prepare_standby()
+
+    def _search_process(self) -> tuple[subprocess.Popen, str]:
+        """The standby search process if it is still waiting, else a new one; with its folder."""
+        with self._standby_lock:
+            standby, self._standby = self._standby, None
+        if standby is not None:
+            if standby[0].poll() is None:
+                return standby
+            _discard(standby[0])
+            shutil.rmtree(standby[1], ignore_errors=True)
+        tmp = tempfile.mkdtemp(prefix="tamp-fd-")
+        return self._start_search(tmp), tmp
+
+    def _prepare_standby(self) -> None:
+        """Start the next solve's search process now (it waits on stdin)."""
+        with self._standby_lock:
+            if self._standby is not None:
+                return
+            tmp = tempfile.mkdtemp(prefix="tamp-fd-")
+            try:
+                self._standby = (self._start_search(tmp), tmp)
+            except OSError:
+                shutil.rmtree(tmp, ignore_errors=True)  # the next solve starts one itself
+
+    def close(self) -> None:
+        """Stop the standby search process (at exit this happens by itself)."""
+        with self._standby_lock:
+            standby, self._standby = self._standby, None
+        if standby is not None:
+            _discard(standby[0])
+            shutil.rmtree(standby[1], ignore_errors=True)
 
     def _start_search(self, tmp: str) -> subprocess.Popen:
         plan_file = os.path.join(tmp, "sas_plan")
@@ -149,6 +201,12 @@ class WarmSolver:
         return parse_plan_file(os.path.join(tmp, "sas_plan"))
 
 
+def _discard_standby(ref: weakref.ref) -> None:
+    solver = ref()
+    if solver is not None:
+        solver.close()
+
+
 def _discard(proc: subprocess.Popen) -> None:
     """Stop a search process we no longer need and reap it."""
     proc.kill()
@@ -157,12 +215,14 @@ def _discard(proc: subprocess.Popen) -> None:
 
 def parse_plan_file(path: str | Path) -> SolveResult:
     """Read a Fast Downward plan file: "(action a b)" lines and "; cost = N (unit cost)"."""
-    steps: list[str] = []
+    steps: list[Step] = []
     cost = 0
     for line in Path(path).read_text().splitlines():
         line = line.strip()
         if line.startswith("("):
-            steps.append(" ".join(line.strip("()").split()).lower())
+            step = decode_action(line)
+            if step is not None:  # a step deadline's bookkeeping action is no robot step
+                steps.append(step)
         elif line.startswith(";"):
             match = re.search(r"cost = (\d+)", line)
             if match:

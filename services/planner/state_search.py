@@ -13,6 +13,9 @@ from __future__ import annotations
 import heapq
 from dataclasses import dataclass
 
+from services.kernel.step import Step
+from services.planner.step_deadlines import decode_action
+
 State = tuple[int, ...]
 
 
@@ -21,6 +24,7 @@ class Operator:
     """A ground action: name ("grip ladle loc1"), prevail (var, val), effects (var, pre or -1, post)."""
 
     name: str
+    step: Step | None  # None: a step deadline's bookkeeping action (no robot step)
     prevail: tuple[tuple[int, int], ...]
     effects: tuple[tuple[int, int, int], ...]
     cost: int
@@ -110,7 +114,7 @@ def parse_sas(text: str) -> SasTask:
             effects.append((parts[1], parts[2], parts[3]))
         cost = int(next(lines))
         section("end_operator")
-        operators.append(Operator(name, prevail, tuple(effects), cost if metric else 1))
+        operators.append(Operator(name, decode_action(name), prevail, tuple(effects), cost if metric else 1))
     operators.sort(key=lambda op: op.name)  # deterministic tie-breaking: by step text
     return SasTask(variables, init, goal, operators, metric)  # type: ignore[arg-type]
 

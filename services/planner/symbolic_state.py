@@ -2,7 +2,10 @@
 
 The state is what PDDL sees of the world: where the robot is (an object and
 one of its locations, or the pseudo-object ``idle``), what it holds and at
-which location, which object has which affordance, and the man_disable pairs.
+which location, where the held tool's tip was last moved to (``tip_at``: the
+PDDL fact ``releasable`` is whether that object receives the tool, see
+:mod:`services.planner.resting`), which object has which affordance, and the
+man_disable pairs.
 Applying a step here mirrors the effects of the PDDL actions in
 :mod:`services.planner.pddl` (preconditions are the solver's business), so
 the feasibility loop and the executive can carry the state forward.
@@ -13,35 +16,29 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 
-from services.scene.goal import Literal, parse_goal
-from services.scene.load import IDLE, derive_can_carry
-from services.scene.model import Scene
+from services.kernel.contents import initial_has
+from services.kernel.goal import Literal, parse_goal
+from services.kernel.scene import IDLE, Scene
+from services.kernel.scene_loader import derive_can_carry
+from services.kernel.step import Step, loc_name
 
 IDLE_LOC = "loc1"
 
 
-def loc_name(index: int) -> str:
-    """The PDDL name of an object's index-th manipulation point (from 1)."""
-    return f"loc{index}"
-
-
-def loc_index(name: str) -> int:
-    """The index of a location name ("loc2" -> 2); ValueError if it is not one."""
-    match = re.fullmatch(r"loc([1-9][0-9]*)", name)
-    if not match:
-        raise ValueError(f"not a location name: {name!r}")
-    return int(match.group(1))
-
-
 @dataclass
 class SymbolicState:
-    """What the planner knows: robot location, held object, has-facts and disabled pairs."""
+    """What the planner knows: robot location, held object, where its tip is, has-facts and disabled pairs.
+
+    tip_at: the destination of the held object's last move (its tip is there: do and cease
+    leave it, grip and ungrip clear it); None while nothing is held or right after a grip.
+    """
 
     at: tuple[str, str] = (IDLE, IDLE_LOC)
     held: str | None = None
     held_loc: str | None = None
     has: dict[str, set[str]] = field(default_factory=dict)
     disabled: set[tuple[str, str]] = field(default_factory=set)
+    tip_at: str | None = None
 
     def copy(self) -> SymbolicState:
         """An independent copy (sets are copied too)."""
@@ -51,6 +48,7 @@ class SymbolicState:
             held_loc=self.held_loc,
             has={k: set(v) for k, v in self.has.items()},
             disabled=set(self.disabled),
+            tip_at=self.tip_at,
         )
 
     def facts(self) -> list[str]:
@@ -60,6 +58,8 @@ class SymbolicState:
             out += [f"gripped({self.held})", "is_robot_carrying"]
             if self.held_loc is not None:
                 out.append(f"held_at({self.held},{self.held_loc})")
+            if self.tip_at is not None:
+                out.append(f"tip_at({self.tip_at})")
         for obj in sorted(self.has):
             out += [f"has_{aff}({obj})" for aff in sorted(self.has[obj])]
         out += [f"man_disable({a},{b})" for a, b in sorted(self.disabled)]
@@ -85,37 +85,32 @@ class SymbolicState:
             value = literal.atom_text() in static
         return value != literal.negated
 
-    def apply(self, step: str) -> SymbolicState:
+    def apply(self, step: Step) -> SymbolicState:
         """The state after a plan step (effects only; see the PDDL actions)."""
-        name, *args = step.split()
         new = self.copy()
-        if name == "gofromto" and len(args) == 4:
+        args = step.args
+        if step.kind in ("gofromto", "move"):
             new.at = (args[2], args[3])
-        elif name == "grip" and len(args) == 2:
-            new.held, new.held_loc = args[0], args[1]
-        elif name == "move" and len(args) == 4:
-            new.at = (args[2], args[3])
-        elif name == "ungrip" and len(args) == 1:
-            new.held = new.held_loc = None
-        elif name.startswith("do_") and len(args) == 4:
-            receiver, receiver_loc = args[0], args[1]
-            new.has.setdefault(receiver, set()).add(name[len("do_") :])
-            new.at = (receiver, receiver_loc)
-        elif name.startswith("cease_") and len(args) == 4:
-            aff = name[len("cease_") :]
-            sender, sender_loc, receiver = args[0], args[1], args[2]
-            new.has.setdefault(receiver, set()).add(aff)
-            new.has.get(sender, set()).discard(aff)
-            new.at = (sender, sender_loc)
-        else:
-            raise ValueError(f"malformed plan step {step!r}")
+            if step.kind == "move":
+                new.tip_at = args[2]
+        elif step.kind == "grip":
+            new.held, new.held_loc, new.tip_at = args[0], args[1], None
+        elif step.kind == "ungrip":  # the open gripper is where it let go: at the released object's grasp
+            if self.held is not None and self.held_loc is not None:
+                new.at = (self.held, self.held_loc)
+            new.held = new.held_loc = new.tip_at = None
+        elif step.kind == "do":
+            new.has.setdefault(step.subject, set()).add(step.affordance)
+            new.at = (args[0], args[1])
+        else:  # cease: the sender gives its affordance to the receiver
+            new.has.setdefault(args[2], set()).add(step.affordance)
+            new.has.get(args[0], set()).discard(step.affordance)
+            new.at = (args[0], args[1])
         return new
 
 
 def initial_state(scene: Scene) -> SymbolicState:
     """The state a scene starts in: robot at idle, nothing held, has-facts and disables from the file."""
-    from services.mocap.facts import initial_has  # the contents geometry gives (a tool in a pot)
-
     has = {name: kinds for name, kinds in initial_has(scene).items() if kinds}
     disabled = {(a, b) for a, b in scene.task.constraints.disable}
     return SymbolicState(has=has, disabled=disabled)
@@ -146,14 +141,17 @@ def state_from_world(scene: Scene, facts: list[str], held: str | None, held_loc:
                      previous: SymbolicState | None = None) -> SymbolicState:
     """The symbolic state a world state (mocap facts, held object) implies, for replanning.
 
-    facts are WorldState.facts: "has_<a>(OBJ)", "robot_at(OBJ,loc<k>)", ... The robot's
-    location follows the PDDL encoding: while holding, at a destination object's point if
-    the tool is there, else at the held object's grasp point; empty-handed, at the (first,
-    sorted) object point the gripper is at, else ``idle`` ("not at any object"). The
-    man_disable pairs are the scene's constraints plus those of ``previous``.
+    facts are WorldState.facts: "has_<a>(OBJ)", "robot_at(OBJ,loc<k>)", "inside(TOOL,BOX)", ...
+    The robot's location follows the PDDL encoding: while holding, at a destination object's
+    point if the tool is there, else at the held object's grasp point; empty-handed, at the
+    (first, sorted) object point the gripper is at, else ``idle`` ("not at any object"). The
+    held tool's tip is at the (first, sorted) container its tip is inside of, else at the
+    destination it is at. The man_disable pairs are the scene's constraints plus those of
+    ``previous``.
     """
     has: dict[str, set[str]] = {}
     near: list[tuple[str, str]] = []
+    inside: list[str] = []
     for fact in sorted(facts):
         match = _FACT_RE.match(fact.replace(" ", ""))
         if not match:
@@ -163,13 +161,17 @@ def state_from_world(scene: Scene, facts: list[str], held: str | None, held_loc:
             has.setdefault(args[0], set()).add(pred[len("has_") :])
         elif pred == "robot_at" and len(args) == 2:
             near.append((args[0], args[1]))
+        elif pred == "inside" and len(args) == 2 and args[0] == held:
+            inside.append(args[1])
     hl = loc_name(held_loc) if held is not None and held_loc is not None else None
     others = [n for n in near if n[0] != held]
+    tip_at = None
     if held is not None:
         at = others[0] if others else (held, hl or loc_name(1))
+        tip_at = inside[0] if inside else (others[0][0] if others else None)
     else:
         at = near[0] if near else (IDLE, IDLE_LOC)
     disabled = {(a, b) for a, b in scene.task.constraints.disable}
     if previous is not None:
         disabled |= previous.disabled
-    return SymbolicState(at=at, held=held, held_loc=hl, has=has, disabled=disabled)
+    return SymbolicState(at=at, held=held, held_loc=hl, has=has, disabled=disabled, tip_at=tip_at)

@@ -10,17 +10,20 @@ are counted per channel.
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any
 
 import msgspec
 from google.protobuf.message import DecodeError as ProtobufDecodeError
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
-from services.bus import messages as m
 from services.bus import viz
 from services.bus.session import parse_attachment
+from services.kernel import messages as m
 
 RECORDER_METADATA = "tamp.recorder"
 RECORDING_METADATA = "tamp.recording"
@@ -29,6 +32,54 @@ CHUNK_SIZE_BYTES = 256 * 1024
 DROP_REASONS = ("malformed", "unknown_key", "no_attachment", "backlog")
 """Why a sample is not in the log. backlog: the disk was too slow and the recorder's queue stayed full
 (counted by :class:`services.recorder.recorder.Recording`, not here)."""
+
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""A Message record up to its data: opcode, record length, channel id, sequence, log time, publish time."""
+
+
+class ChunkedWriter(Writer):
+    """mcap's Writer, with a message added to the open chunk in one write.
+
+    mcap's own add_message makes a Message object and writes it field by field (six small writes
+    and a seek back for the length); at tens of thousands of messages a second that was most of
+    the recorder's time. This does the same bookkeeping (statistics, the chunk's time range and
+    message index) and writes the same bytes (tests/recorder/test_episode_writer.py compares the
+    files byte for byte). If the mcap in use is laid out differently it is mcap's add_message.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        chunk = getattr(self, "_Writer__chunk_builder", None)
+        self._fast = (chunk is not None and hasattr(self, "_Writer__statistics")
+                      and hasattr(self, "_Writer__maybe_finalize_chunk")
+                      and hasattr(getattr(chunk, "record_writer", None), "_buffer")
+                      and all(hasattr(chunk, a) for a in ("num_messages", "message_indices", "message_start_time",
+                                                            "message_end_time")))
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
+                    sequence: int = 0) -> None:
+        if not self._fast:
+            super().add_message(channel_id=channel_id, log_time=log_time, data=data,
+                                publish_time=publish_time, sequence=sequence)
+            return
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        stats.message_start_time = log_time if stats.message_count == 0 else min(log_time, stats.message_start_time)
+        stats.message_end_time = max(log_time, stats.message_end_time)
+        stats.channel_message_counts[channel_id] += 1
+        stats.message_count += 1
+        chunk = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        chunk.message_start_time = log_time if chunk.num_messages == 0 else min(chunk.message_start_time, log_time)
+        chunk.message_end_time = max(chunk.message_end_time, log_time)
+        index = chunk.message_indices.get(channel_id)
+        if index is None:
+            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+        buffer = chunk.record_writer._buffer
+        index.records.append((log_time, buffer.tell()))
+        chunk.num_messages += 1
+        buffer.write(_MESSAGE_HEAD.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time))
+        buffer.write(data)
+        self._Writer__maybe_finalize_chunk()  # type: ignore[attr-defined]
 
 
 @dataclass
@@ -131,7 +182,7 @@ class EpisodeWriter:
     def __init__(self, output: IO[bytes], *, scene_name: str = "episode",
                  chunk_size: int = CHUNK_SIZE_BYTES, started_utc: str = "") -> None:
         self._stream = output
-        self._writer = Writer(output, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        self._writer = ChunkedWriter(output, chunk_size=chunk_size, compression=CompressionType.LZ4)
         self._writer.start(profile="", library="tamp-recorder")
         self._writer.add_metadata(RECORDING_METADATA, {
             "scene_name": scene_name, "started_utc": started_utc, "schema_version": str(m.SCHEMA_VERSION)})

@@ -21,16 +21,17 @@ import msgspec
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.errors import InputError
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-class LogError(Exception):
+class LogError(InputError):
     """A log cannot be read as asked; the message names the file and what is wrong."""
 
     def __init__(self, path: str | Path, problem: str) -> None:
-        super().__init__(f"{path}: {problem}")
+        super().__init__(problem, source=str(path))
         self.path = str(path)
         self.problem = problem
 
@@ -93,7 +94,7 @@ class LogReader:
 
     tolerant: stop at the first damaged or missing record instead of raising
     (a file cut by SIGKILL). check_version: refuse messages whose schema ``$id``
-    or header version is not :data:`services.bus.messages.SCHEMA_VERSION`.
+    or header version is not :data:`services.kernel.messages.SCHEMA_VERSION`.
     """
 
     path: Path

@@ -2,7 +2,8 @@
 
 The Zenoh callback only enqueues; one writer thread validates and writes,
 closing a chunk at least every :data:`FLUSH_PERIOD_S` so that a SIGKILL loses at
-most about a second. SIGINT/SIGTERM drain the queue and finish the file.
+most about a second, and as soon as the bus has been quiet for :data:`QUIET_FLUSH_S`
+(the end of a burst is on disk at once). SIGINT/SIGTERM drain the queue and finish the file.
 
 The queue is bounded by bytes (``max_backlog_bytes``) because a disk slower than
 the bus would otherwise grow it until the process is OOM-killed and the whole
@@ -30,15 +31,18 @@ from typing import IO
 
 import zenoh
 
-from services.bus import messages as m
 from services.bus.service import run_service
 from services.bus.session import Bus, DropCounter
+from services.kernel import messages as m
 from services.recorder.episode_writer import EpisodeWriter, RecorderStats
 
 log = logging.getLogger(__name__)
 
 SERVICE = "recorder"
 FLUSH_PERIOD_S = 0.5
+QUIET_FLUSH_S = 0.05
+"""A chunk in progress is also closed once no sample has come for this long: the end of a burst is on
+disk at once instead of up to FLUSH_PERIOD_S later (an episode's bus, with 50 Hz ticks, is never this quiet)."""
 LINGER_S = 0.3
 """After SIGINT/SIGTERM, keep receiving this long: what others sent just before the stop."""
 RECORD_KEY_EXPR = f"{m.ROOT}/**"
@@ -137,6 +141,7 @@ class Recording:
         self._shedding = False
         self._closing = False
         self._waiting = 0  # callbacks in enqueue(); close() waits for them
+        self._writer_waits = False  # the writer waits for a sample: the next one must wake it
         self._idle = threading.Condition(self._lock)
         self._late = 0
         self._dropped: dict[str, int] = {}  # backlog drops by key, merged into the stats at the end
@@ -216,11 +221,12 @@ class Recording:
                     self._items.append((key, payload, attachment, receive_ns))
                     self._backlog += size
                     self._peak_backlog = max(self._peak_backlog, self._backlog)
-                    self._not_empty.notify()
+                    if self._writer_waits:  # else it is writing and takes this with the rest
+                        self._not_empty.notify()
                     return True
             finally:
                 self._waiting -= 1
-                if not self._waiting:
+                if not self._waiting and self._closing:  # only close() waits for the callbacks
                     self._idle.notify_all()
         if drops is not None:  # outside our lock: the counter has its own
             drops.count(backlog_drop_key(key))
@@ -230,30 +236,52 @@ class Recording:
         """Room for ``size`` more bytes (an empty queue takes any one sample, however large)."""
         return not self._backlog or self._backlog + size <= self.max_backlog_bytes
 
-    def _take(self, timeout_s: float) -> _Sample | None | _Nothing:
-        """The next item (None: close), or NOTHING if none came within ``timeout_s``."""
+    def _take(self, timeout_s: float) -> list[_Sample | None] | _Nothing:
+        """Every item queued now (None last: close), or NOTHING if none came within ``timeout_s``.
+
+        All at once, so the writer and the callbacks meet on the lock once per batch instead of
+        once per sample (at tens of thousands of samples a second the handovers were most of the
+        cost). Their bytes still count against the backlog until :meth:`_written` releases them.
+        """
         with self._lock:
             if not self._items:
-                self._not_empty.wait(timeout_s)
+                self._writer_waits = True
+                try:
+                    self._not_empty.wait(timeout_s)
+                finally:
+                    self._writer_waits = False
                 if not self._items:
                     return NOTHING
-            item = self._items.popleft()
-            if item is not None:
-                self._backlog -= len(item[1]) + (len(item[2]) if item[2] is not None else 0)
-                self._not_full.notify_all()
-            return item
+            batch = list(self._items)
+            self._items.clear()
+            return batch
+
+    def _written(self, batch: list[_Sample | None]) -> None:
+        """A taken batch is in the file's buffers: its bytes leave the backlog, callbacks may go on."""
+        size = sum(len(item[1]) + (len(item[2]) if item[2] is not None else 0) for item in batch if item is not None)
+        with self._lock:
+            self._backlog -= size
+            self._not_full.notify_all()
 
     def _run(self) -> None:
         next_flush = time.monotonic() + FLUSH_PERIOD_S
         dirty = False
-        while True:
-            item = self._take(max(0.0, next_flush - time.monotonic()))
-            if item is None:  # close(): everything before it has been written
-                break
-            if not isinstance(item, _Nothing):
-                self._write(item)
-                dirty = True
-            if time.monotonic() >= next_flush:
+        closing = False
+        while not closing:
+            wait_s = max(0.0, next_flush - time.monotonic())
+            batch = self._take(min(wait_s, QUIET_FLUSH_S) if dirty else wait_s)
+            if isinstance(batch, _Nothing) and dirty:  # the bus went quiet: close the chunk now
+                self._writer.flush()
+                dirty = False
+            elif not isinstance(batch, _Nothing):
+                for item in batch:
+                    if item is None:  # close(): everything before it has been written
+                        closing = True
+                        break
+                    self._write(item)
+                    dirty = True
+                self._written(batch)
+            if not closing and time.monotonic() >= next_flush:
                 if dirty:
                     self._writer.flush()
                     dirty = False

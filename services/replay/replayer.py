@@ -16,9 +16,10 @@ from pathlib import Path
 import zenoh
 
 from services.bus.config import BusConfigError, zenoh_reason
-from services.bus.messages import Header
+from services.bus.latest import LatestSamples
 from services.bus.service import open_bus
 from services.bus.session import Bus, attachment_for
+from services.kernel.messages import Header, topic_for_key
 from services.recorder.logfile import LogError, LoggedMessage, LogReader
 from services.replay.playback import PlaybackProgress, play, select_messages
 from services.replay.verify import verify_messages
@@ -43,16 +44,27 @@ def load_log(path: str, *, prog: str) -> tuple[list[LoggedMessage], LogReader] |
 
 
 class LogPublisher:
-    """One Zenoh publisher per logged key, putting payloads with their original header attachment."""
+    """One Zenoh publisher per logged key, putting payloads with their original header attachment.
+
+    Like the services it stands in for, it answers a late joiner's get with the last message it
+    played on each state-like key (services.bus.latest), so `tamp view --live` can join a replay.
+    """
 
     def __init__(self, bus: Bus, messages: list[LoggedMessage]) -> None:
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._encodings: dict[str, zenoh.Encoding] = {}
+        self._latest = LatestSamples(bus.session)
+        self._latest_keys: set[str] = set()
         for msg in messages:
             if msg.topic not in self._publishers:
+                encoding = _ENCODINGS.get(msg.message_encoding, zenoh.Encoding.APPLICATION_OCTET_STREAM)
+                self._encodings[msg.topic] = encoding
                 self._publishers[msg.topic] = bus.session.declare_publisher(
                     msg.topic, congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE,
-                    encoding=_ENCODINGS.get(msg.message_encoding, zenoh.Encoding.APPLICATION_OCTET_STREAM))
+                    reliability=zenoh.Reliability.RELIABLE, encoding=encoding)
+                topic = topic_for_key(msg.topic)
+                if topic is not None and topic.latest:
+                    self._latest_keys.add(msg.topic)
 
     def wait_for_subscribers(self, timeout_s: float, stop: threading.Event) -> bool:
         """Wait until some subscriber matches one of the keys (a recorder, a planner...)."""
@@ -65,9 +77,13 @@ class LogPublisher:
 
     def publish(self, msg: LoggedMessage) -> None:
         header = Header(sender=msg.sender, seq=msg.seq, stamp_ns=msg.publish_time_ns)
-        self._publishers[msg.topic].put(msg.data, attachment=attachment_for(header))
+        attachment = attachment_for(header)
+        self._publishers[msg.topic].put(msg.data, attachment=attachment)
+        if msg.topic in self._latest_keys:
+            self._latest.keep(msg.topic, msg.data, attachment, str(self._encodings[msg.topic]))
 
     def close(self) -> None:
+        self._latest.close()
         for pub in self._publishers.values():
             pub.undeclare()
 
@@ -149,13 +165,11 @@ def run_verify(args: argparse.Namespace) -> int:
         return 2
     messages, _ = loaded
     report = verify_messages(select_messages(messages, start_s=args.start, topics=args.topics or ()))
-    for topic, why in sorted(report.unavailable.items()):
-        print(f"tamp replay --verify: cannot verify {topic}: {why}", file=sys.stderr)
     for diff in report.differences[:MAX_DIFFS_SHOWN]:
         print(f"DIFFERENT {diff.describe()}")
     if report.different > MAX_DIFFS_SHOWN:
         print(f"... and {report.different - MAX_DIFFS_SHOWN} more different messages")
     print(f"tamp replay --verify: {report.summary_line()}")
-    if report.compared == 0 and not report.unavailable:
+    if report.compared == 0:
         print("tamp replay --verify: nothing in this log has a verifier (no outputs to recompute)")
     return 0 if report.passed else 1

@@ -30,12 +30,15 @@ from typing import Any
 
 import msgspec
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.ids import execute_request_of
+from services.motion.motion_planner import plan_motion
+from services.planner.feasibility import motion_check, plan_feasible
+from services.planner.plan_message import plan_message
+from services.planner.step_commands import command_for
+from services.planner.symbolic_state import state_from_world
+from services.planner.world_view import live_scene, motion_world
 from services.recorder.logfile import LoggedMessage
-
-
-class VerifierUnavailable(RuntimeError):
-    """The core a verifier needs is not importable here (e.g. its package is not installed)."""
 
 
 @dataclass
@@ -66,11 +69,6 @@ def _recompute_motion_reply(logged: m.MotionReply, context: VerifyContext) -> m.
     """The motion planner is pure: the echoed request must give the same reply again."""
     if logged.request is None:
         return None
-    try:
-        from services.motion.primitives import plan_motion
-    except ImportError as exc:
-        raise VerifierUnavailable(
-            f"services.motion.primitives.plan_motion is not importable ({exc})") from None
     expected = plan_motion(logged.request)
     if expected.request is None:
         # the echo is the input, added by the service shell; it is not an output to compare
@@ -88,20 +86,11 @@ def _recompute_plan(logged: m.PlanMsg, context: VerifyContext) -> m.PlanMsg | No
     world = context.worlds.get(logged.world_revision)
     if scene_msg is None or world is None:
         return None
-    try:
-        from services.motion.primitives import plan_motion
-        from services.planner.executive import live_scene, motion_world
-        from services.planner.feasibility import motion_check, plan_feasible
-        from services.planner.plan_message import plan_message
-        from services.planner.symbolic_state import state_from_world
-        from services.scene.load import scene_from_dict, scene_to_dict
-    except ImportError as exc:
-        raise VerifierUnavailable(f"the planner or motion core is not importable ({exc})") from None
-    scene = scene_from_dict(scene_msg.scene, source="tamp/scene")
+    scene = scene_msg.scene
     state = state_from_world(scene, world.facts, world.held, world.held_loc)
     live = live_scene(scene, world)
     result = plan_feasible(live, motion_check(plan_motion), mode=logged.mode, state=state, seed=logged.seed,
-                           start=motion_world(scene_to_dict(live), world))
+                           start=motion_world(live, world))
     expected = plan_message(result, episode_id=logged.episode_id, plan_id=logged.plan_id, state=state,
                             cause=logged.cause, world_revision=logged.world_revision)
     expected.mode, expected.seed = logged.mode, logged.seed
@@ -110,14 +99,10 @@ def _recompute_plan(logged: m.PlanMsg, context: VerifyContext) -> m.PlanMsg | No
 
 def _recompute_command(logged: m.RobotCommand, context: VerifyContext) -> m.RobotCommand | None:
     """A step's command is the executed motion reply's trajectory, turned into a command for the step."""
-    if logged.kind == "stop":
-        return None
-    plan_part, _, step_part = logged.command_id.rpartition("/s")
-    reply = context.replies.get(f"{plan_part}/exec{step_part}")
+    request_id = execute_request_of(logged.command_id)  # None for a stop: it has no motion
+    reply = context.replies.get(request_id) if request_id is not None else None
     if reply is None:
         return None
-    from services.planner.steps import command_for
-
     return command_for(reply.step, reply.trajectory, logged.command_id)
 
 
@@ -130,7 +115,7 @@ VERIFIERS: dict[str, Recompute] = {
 
 def comparable(msg: Any) -> Any:
     """A message as plain data without its header (the header is transport, not output)."""
-    data = msgspec.to_builtins(msg)
+    data = m.to_builtins(msg)
     if isinstance(data, dict):
         data.pop("header", None)
     return data
@@ -191,7 +176,6 @@ class VerifyReport:
     skipped: int = 0
     undecodable: int = 0
     differences: list[Difference] = field(default_factory=list)
-    unavailable: dict[str, str] = field(default_factory=dict)
 
     @property
     def different(self) -> int:
@@ -199,7 +183,7 @@ class VerifyReport:
 
     @property
     def passed(self) -> bool:
-        return not self.differences and not self.unavailable and not self.undecodable
+        return not self.differences and not self.undecodable
 
     def summary_line(self) -> str:
         line = (f"compared {self.compared}, identical {self.identical}, different {self.different}, "
@@ -225,7 +209,7 @@ def verify_messages(messages: Iterable[LoggedMessage], verifiers: dict[str, Reco
             report.undecodable += 1
             continue
         recompute = verifiers.get(logged.topic) or verifiers.get(topic.key)
-        if recompute is not None and logged.topic not in report.unavailable:
+        if recompute is not None:
             _verify_one(logged, msg, recompute, context, report)
         context.remember(logged.topic, msg)
     return report
@@ -235,9 +219,6 @@ def _verify_one(logged: LoggedMessage, msg: Any, recompute: Recompute, context: 
                 report: VerifyReport) -> None:
     try:
         expected = recompute(msg, context)
-    except VerifierUnavailable as exc:
-        report.unavailable[logged.topic] = str(exc)
-        return
     except Exception as exc:  # a recomputation that crashes is a difference, not the end of verify
         report.compared += 1
         report.differences.append(Difference(logged.topic, logged.sender, logged.seq, logged.publish_time_ns,

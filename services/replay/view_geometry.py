@@ -3,29 +3,25 @@
 No Rerun here, so the shapes are tested as numbers. Frames: an object's local
 frame has its origin at the centre of its bottom face (the scene's convention);
 the robot's frame is ``base_link`` (x forward, y left, z up, the arm extends
-along -y). The Stretch's dimensions come from :mod:`services.motion.stretch`
-when it is present (the one place for them), otherwise from the defaults below.
+along -y). The Stretch's dimensions come from :mod:`services.kernel.stretch`, the
+one model every service uses.
 """
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from services.bus import messages as m
-from services.scene.model import SceneObject
+from services.kernel import messages as m
+from services.kernel import stretch as st
+from services.kernel.scene import CONTAINER_WALL_M, SceneObject
 
 Vec3 = tuple[float, float, float]
 Rgba = tuple[int, int, int, int]
 
-WALL_THICKNESS_M = 0.01
-BASE_HEIGHT_M = 0.18
-MAST_TOP_M = 1.35
 
 
 @dataclass(frozen=True)
@@ -47,7 +43,7 @@ def object_boxes(obj: SceneObject) -> list[Box]:
     hx, hy, h = obj.properties.length / 2, obj.properties.width / 2, obj.properties.height
     if obj.shape != "container":
         return [Box((0.0, 0.0, h / 2), (hx, hy, h / 2))]
-    t = min(WALL_THICKNESS_M, hx / 5, hy / 5, h / 5)
+    t = min(CONTAINER_WALL_M, hx / 5, hy / 5, h / 5)
     return [
         box_from_bounds((-hx, hx), (-hy, hy), (0.0, t)),            # bottom
         box_from_bounds((-hx, -hx + t), (-hy, hy), (0.0, h)),       # wall at -x
@@ -57,93 +53,38 @@ def object_boxes(obj: SceneObject) -> list[Box]:
     ]
 
 
-def rpy_quaternion(rpy: Vec3) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) of roll/pitch/yaw, extrinsic xyz as the scene (and URDF) use."""
-    x, y, z, w = Rotation.from_euler("xyz", rpy).as_quat()
-    return (float(x), float(y), float(z), float(w))
-
-
-def yaw_quaternion(theta: float) -> tuple[float, float, float, float]:
-    """Quaternion (x, y, z, w) of a rotation by theta about +z."""
-    return (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
-
-
-@dataclass(frozen=True)
-class StretchDims:
-    """The numbers of the Stretch the view needs (base frame, metres)."""
-
-    footprint_x: tuple[float, float] = (-0.279, 0.045)
-    footprint_y: tuple[float, float] = (-0.170, 0.170)
-    tube_x: tuple[float, float] = (-0.134, -0.075)
-    tube_z_offset: tuple[float, float] = (0.165, 0.225)
-    tube_front_y: float = 0.172
-    tube_back_y: float = 0.10
-    gripper_box_x: tuple[float, float] = (-0.066, 0.019)
-    gripper_box_y: tuple[float, float] = (0.128, 0.366)
-    gripper_box_z_offset: tuple[float, float] = (0.008, 0.164)
-    gripper_offset_x: float = -0.021
-    gripper_retracted_y: float = 0.350
-    gripper_z_offset: float = 0.026
-
-
-def stretch_dims() -> StretchDims:
-    """The dimensions from services.motion.stretch if it is importable, else the defaults."""
-    try:
-        from services.motion import stretch as s
-    except ImportError:
-        return StretchDims()
-    d = StretchDims()
-    return StretchDims(
-        footprint_x=getattr(s, "BASE_FOOTPRINT_X_M", d.footprint_x),
-        footprint_y=getattr(s, "BASE_FOOTPRINT_Y_M", d.footprint_y),
-        tube_x=getattr(s, "ARM_TUBE_X_M", d.tube_x),
-        tube_z_offset=getattr(s, "ARM_TUBE_Z_OFFSET_M", d.tube_z_offset),
-        tube_front_y=getattr(s, "ARM_TUBE_FRONT_Y_M", d.tube_front_y),
-        tube_back_y=getattr(s, "ARM_TUBE_BACK_Y_M", d.tube_back_y),
-        gripper_box_x=getattr(s, "GRIPPER_BOX_X_M", d.gripper_box_x),
-        gripper_box_y=getattr(s, "GRIPPER_BOX_Y_M", d.gripper_box_y),
-        gripper_box_z_offset=getattr(s, "GRIPPER_BOX_Z_OFFSET_M", d.gripper_box_z_offset),
-        gripper_offset_x=getattr(s, "GRIPPER_OFFSET_X_M", d.gripper_offset_x),
-        gripper_retracted_y=getattr(s, "GRIPPER_RETRACTED_Y_M", d.gripper_retracted_y),
-        gripper_z_offset=getattr(s, "GRIPPER_Z_OFFSET_M", d.gripper_z_offset),
-    )
-
-
-def robot_static_boxes(d: StretchDims) -> dict[str, Box]:
+def robot_static_boxes() -> dict[str, Box]:
     """Parts fixed to the base frame: the base and the mast."""
-    mast_x = (d.tube_x[0] - 0.04, d.tube_x[1] + 0.01)
+    mast_x = (st.ARM_TUBE_X_M[0] - 0.04, st.ARM_TUBE_X_M[1] + 0.01)
     return {
-        "base": box_from_bounds(d.footprint_x, d.footprint_y, (0.0, BASE_HEIGHT_M)),
-        "mast": box_from_bounds(mast_x, (-0.06, 0.04), (BASE_HEIGHT_M, MAST_TOP_M)),
+        "base": box_from_bounds(st.BASE_FOOTPRINT_X_M, st.BASE_FOOTPRINT_Y_M, (0.0, st.BASE_HEIGHT_M)),
+        "mast": box_from_bounds(mast_x, (-0.06, 0.04), (st.BASE_HEIGHT_M, st.MAST_TOP_M)),
     }
 
 
-def lift_boxes(d: StretchDims, extension_m: float) -> dict[str, Box]:
+def lift_boxes(extension_m: float) -> dict[str, Box]:
     """Parts that ride the lift, in the lift frame (base frame raised by the lift height).
 
     carriage: the block around the mast; arm: the telescoping tube out to the extension;
     gripper: wrist, gripper and fingers at the end of the arm.
     """
-    z0, z1 = d.tube_z_offset
+    z0, z1 = st.ARM_TUBE_Z_OFFSET_M
+    tube_x = st.ARM_TUBE_X_M
     ext = max(0.0, extension_m)
     return {
-        "carriage": box_from_bounds((d.tube_x[0] - 0.05, d.tube_x[1] + 0.02), (-0.08, 0.06),
+        "carriage": box_from_bounds((tube_x[0] - 0.05, tube_x[1] + 0.02), (-0.08, 0.06),
                                     (z0 - 0.04, z1 + 0.04)),
-        "arm": box_from_bounds(d.tube_x, (-(d.tube_front_y + ext), -d.tube_back_y), (z0, z1)),
-        "gripper": box_from_bounds(d.gripper_box_x,
-                                   (-(d.gripper_box_y[1] + ext), -(d.gripper_box_y[0] + ext)),
-                                   d.gripper_box_z_offset),
+        "arm": box_from_bounds(tube_x, (-(st.ARM_TUBE_FRONT_Y_M + ext), -st.ARM_TUBE_BACK_Y_M), (z0, z1)),
+        "gripper": box_from_bounds(st.GRIPPER_BOX_X_M,
+                                   (-(st.GRIPPER_BOX_Y_M[1] + ext), -(st.GRIPPER_BOX_Y_M[0] + ext)),
+                                   st.GRIPPER_BOX_Z_OFFSET_M),
     }
 
 
-def gripper_point(d: StretchDims, base: m.BaseState, lift_m: float, extension_m: float) -> Vec3:
+def gripper_point(base: m.BaseState, lift_m: float, extension_m: float) -> Vec3:
     """World position of the grasp centre for a base pose, lift and extension."""
-    local = np.array([d.gripper_offset_x, -(d.gripper_retracted_y + extension_m),
-                      lift_m + d.gripper_z_offset])
-    c, s = math.cos(base.theta), math.sin(base.theta)
-    x = base.x + c * local[0] - s * local[1]
-    y = base.y + s * local[0] + c * local[1]
-    return (float(x), float(y), float(local[2]))
+    x, y, z = st.gripper_position(base, lift_m, extension_m)
+    return (float(x), float(y), float(z))
 
 
 @dataclass(frozen=True)
@@ -161,30 +102,29 @@ class StepStrips:
     arm: list[Vec3]
 
 
-def step_strips(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDims) -> list[StepStrips]:
+def step_strips(motions: Iterable[m.StepMotion], start: m.BaseState) -> list[StepStrips]:
     """The strips of each step, the base pose carried from step to step as the bridge executes them."""
     out: list[StepStrips] = []
     base = start
     for motion in motions:
         traj = motion.trajectory
         base_pts = [(float(x), float(y), 0.01) for x, y, _ in traj.base]
-        pre_arm = [gripper_point(d, base, z, ext) for z, ext in traj.pre_arm]
+        pre_arm = [gripper_point(base, z, ext) for z, ext in traj.pre_arm]
         if traj.base:
             x, y, theta = traj.base[-1]
             base = m.BaseState(x, y, theta)
-        arm = [gripper_point(d, base, z, ext) for z, ext in traj.arm]
+        arm = [gripper_point(base, z, ext) for z, ext in traj.arm]
         out.append(StepStrips(motion.step, base_pts, pre_arm, arm))
     return out
 
 
-def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState, d: StretchDims
-               ) -> list[tuple[str, list[Vec3], list[Vec3]]]:
+def step_paths(motions: Iterable[m.StepMotion], start: m.BaseState) -> list[tuple[str, list[Vec3], list[Vec3]]]:
     """(step, base path points, gripper path points) of each step, the base carried from step to step.
 
     The gripper path runs through the pre-drive arm moves (at the base before it drives),
     then the arm moves at the end of the base path, in the order the bridge executes them.
     """
-    return [(s.step, s.base, s.pre_arm + s.arm) for s in step_strips(motions, start, d)]
+    return [(s.step, s.base, s.pre_arm + s.arm) for s in step_strips(motions, start)]
 
 
 _FACT = re.compile(r"^has_(\w+)\((\w+)\)$")
@@ -219,6 +159,30 @@ ROBOT_COLORS: dict[str, Rgba] = {  # light enough to stand out on the viewer's d
     "arm": (205, 210, 220, 255),
     "gripper": (230, 90, 200, 255),  # the colour of the gripper waypoints it follows
 }
+COLLISION: Rgba = (235, 40, 40, 255)
+"""A link in collision, the contact points and the collision lane of the timeline."""
+COLLISION_RGBA32 = (COLLISION[0] << 24) | (COLLISION[1] << 16) | (COLLISION[2] << 8) | COLLISION[3]
+"""The same colour as Rerun stores it (0xRRGGBBAA)."""
+
+_LINK_PARTS = {  # the URDF links (services.kernel.stretch_urdf) by the part colour they take
+    "base": ("base_link", "link_left_wheel", "link_right_wheel", "laser"),
+    "mast": ("link_mast", "link_head", "link_head_pan", "link_head_tilt"),
+    "carriage": ("link_lift",),
+    "arm": ("link_arm_l4", "link_arm_l3", "link_arm_l2", "link_arm_l1", "link_arm_l0"),
+}
+
+
+def link_color(link: str) -> Rgba:
+    """The colour of a URDF link: its part's (base, mast, carriage, arm), the gripper's otherwise."""
+    for part, links in _LINK_PARTS.items():
+        if link in links:
+            return ROBOT_COLORS[part]
+    return ROBOT_COLORS["gripper"]
+
+
+def mat3(pose: np.ndarray) -> list[list[float]]:
+    """The rotation of a 4x4 pose as nested lists (what a Rerun 3x3 matrix takes)."""
+    return [[float(v) for v in row] for row in pose[:3, :3]]
 
 
 def affordance_color(name: str) -> Rgba:

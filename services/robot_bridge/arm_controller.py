@@ -8,17 +8,22 @@ and never sweeps a held tool through what it was lifted over.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Generator
 from dataclasses import dataclass
 
-from services.robot_bridge import stretch_model as sm
+from services.kernel import stretch as sm
 
 Ticks = Generator[None, None, str | None]
 
 
 @dataclass
 class Joint:
-    """One prismatic joint: position (m), range, speed limit and the speed it moved at last tick."""
+    """One prismatic joint: position (m), range, speed limit and the speed it moved at last tick.
+
+    With an acceleration limit the joint follows a trapezoidal profile, as stretch_body's motion
+    generator does, so simulated durations match the robot's; without one it starts and stops dead.
+    """
 
     name: str
     position_m: float
@@ -26,13 +31,20 @@ class Joint:
     max_m: float
     max_speed_m_s: float
     speed_m_s: float = 0.0
+    max_accel_m_s2: float | None = None
 
     def step_toward(self, target_m: float, dt_s: float, cap_m_s: float | None = None) -> bool:
         """Move one tick toward the target at up to the speed limit; True when there."""
         vmax = min(self.max_speed_m_s, cap_m_s) if cap_m_s else self.max_speed_m_s
         target_m = min(max(target_m, self.min_m), self.max_m)
         error = target_m - self.position_m
-        step = max(-vmax * dt_s, min(vmax * dt_s, error))
+        accel = self.max_accel_m_s2
+        if accel:
+            want = math.copysign(min(vmax, math.sqrt(2.0 * accel * abs(error))), error)
+            speed = self.speed_m_s + max(-accel * dt_s, min(accel * dt_s, want - self.speed_m_s))
+            step = error if abs(speed * dt_s) >= abs(error) or abs(error) < 1e-6 else speed * dt_s
+        else:
+            step = max(-vmax * dt_s, min(vmax * dt_s, error))
         self.position_m += step
         self.speed_m_s = step / dt_s
         if abs(target_m - self.position_m) < 1e-9:

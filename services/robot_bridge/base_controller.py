@@ -6,7 +6,10 @@ point a distance L ahead of the axle (behind it when reversing), then turns in p
 to the waypoint heading. It is aligned when position and heading are within their
 thresholds; if a rotation in place slid the base out of the position threshold it
 corrects, approaching in whichever direction needs the smaller final turn, so each
-correction turns (and slides) less than the one before.
+correction turns (and slides) less than the one before. The first drive to a waypoint,
+unless it is shorter than ``CORRECTION_MAX_M``, faces the direction of travel: that is the
+drive the motion planner checked (services/motion/drive.py), and reversing instead swings
+the arm, and what it holds, to the other side of the path.
 
 Controllers are generators: each ``next()`` is one control tick of ``dt_s``; the
 generator's return value is None on success or the reason it failed.
@@ -20,10 +23,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.bus import messages as m
-from services.robot_bridge import stretch_model as sm
+from services.kernel import messages as m
+from services.kernel import stretch as sm
+from services.kernel.pose import wrap_angle
 from services.robot_bridge.faults import FaultModel
-from services.robot_bridge.geometry import wrap_angle
 
 Ticks = Generator[None, None, str | None]
 
@@ -38,6 +41,9 @@ LOOKAHEAD_M = 0.10
 GAIN_POSITION = 2.0
 GAIN_HEADING = 3.0
 MAX_ATTEMPTS = 8
+CORRECTION_MAX_M = 0.05
+"""A first drive up to this long (to a waypoint the base is already close to) may reverse when that
+turns less, as corrections may; a longer one is the planner's drive and goes forward."""
 MIN_DRIVE_TIMEOUT_S = 10.0
 
 
@@ -162,11 +168,17 @@ def within_thresholds(pose: m.BaseState, waypoint: tuple[float, float, float]) -
             and abs(wrap_angle(pose.theta - waypoint[2])) <= HEADING_THRESHOLD_RAD)
 
 
-def go_to_waypoint(drive: DiffDrive, waypoint: tuple[float, float, float], dt: list[float]) -> Ticks:
-    """Face, drive, align; correct while out of the thresholds (bounded attempts)."""
+def go_to_waypoint(drive: DiffDrive, waypoint: tuple[float, float, float], dt: list[float],
+                   backing_out: bool = False) -> Ticks:
+    """Face, drive, align; correct while out of the thresholds (bounded attempts).
+
+    backing_out: the base stands against an obstacle, so the first drive goes the way the base
+    already points, reversing if the waypoint is behind it: turning in place first would sweep
+    its corners through what it touches.
+    """
     faults = drive.faults
     wx, wy, wtheta = waypoint
-    for _attempt in range(MAX_ATTEMPTS):
+    for attempt in range(MAX_ATTEMPTS):
         goal = np.array([wx, wy]) + faults.position_offset()
         heading = wtheta + faults.align_offset()
         axle = np.array([drive.x, drive.y])
@@ -176,7 +188,11 @@ def go_to_waypoint(drive: DiffDrive, waypoint: tuple[float, float, float], dt: l
             forward_turns = abs(wrap_angle(travel - drive.theta)) + abs(wrap_angle(heading - travel))
             back = travel + math.pi
             reverse_turns = abs(wrap_angle(back - drive.theta)) + abs(wrap_angle(heading - back))
-            reverse = reverse_turns < forward_turns
+            if backing_out and attempt == 0:
+                reverse = abs(wrap_angle(travel - drive.theta)) > math.pi / 2
+            else:
+                may_reverse = attempt > 0 or float(np.linalg.norm(delta)) <= CORRECTION_MAX_M
+                reverse = may_reverse and reverse_turns < forward_turns
             facing = back if reverse else travel
             if abs(wrap_angle(facing - drive.theta)) > FACE_TOLERANCE_RAD:
                 reason = yield from rotate_to(drive, facing, dt)
@@ -196,10 +212,13 @@ def go_to_waypoint(drive: DiffDrive, waypoint: tuple[float, float, float], dt: l
             f"(at {pose.x:.3f}, {pose.y:.3f}, {pose.theta:.3f})")
 
 
-def follow_waypoints(drive: DiffDrive, waypoints: list[tuple[float, float, float]], dt: list[float]) -> Ticks:
-    """Visit base waypoints in order."""
+def follow_waypoints(drive: DiffDrive, waypoints: list[tuple[float, float, float]], dt: list[float],
+                     backing_out: bool = False) -> Ticks:
+    """Visit base waypoints in order; ``backing_out``: the first leg that moves backs away (see go_to_waypoint)."""
     for index, waypoint in enumerate(waypoints):
-        reason = yield from go_to_waypoint(drive, waypoint, dt)
+        moves = math.hypot(waypoint[0] - drive.x, waypoint[1] - drive.y) > FINE_POSITION_M
+        reason = yield from go_to_waypoint(drive, waypoint, dt, backing_out=backing_out and moves)
         if reason:
             return f"base waypoint {index}: {reason}"
+        backing_out = backing_out and not moves
     return None

@@ -20,16 +20,17 @@ from pathlib import Path
 import msgspec
 import numpy as np
 
-from services.robot_bridge.geometry import Frame
+from services.kernel.errors import InputError
+from services.kernel.pose import Frame
+from services.kernel.scene import Scene
+from services.kernel.scene_loader import scene_to_dict
 from services.robot_bridge.sim_backend import SimStretch
 from services.robot_bridge.world import Grasp
-from services.scene.load import scene_to_dict
-from services.scene.model import Scene
 
 CHECKPOINT_VERSION = 1
 
 
-class CheckpointError(ValueError):
+class CheckpointError(InputError):
     """A checkpoint file that cannot be used; the message names the file and the problem."""
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from services.bus.config import add_bus_arguments
+from services.robot_bridge import sim_backend, stretch_backend  # noqa: F401 - each registers its --backend
 from services.robot_bridge.backend import BACKENDS
 
 
@@ -28,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--state", metavar="FILE",
                         help="checkpoint the simulated world to FILE and, if FILE exists, continue from it: "
                              "a bridge restarted on the same file carries on the same world (sim only)")
+    parser.add_argument("--check", action="store_true",
+                        help="with --backend stretch: start the robot, print its preflight (stretch_body version, "
+                             "homed, runstop, battery, joint ranges, speed profile) and exit 0 if ready, 1 if not")
     add_bus_arguments(parser)
 
     def run(args: argparse.Namespace) -> int:

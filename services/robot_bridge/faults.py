@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from services.scene.model import SimFaults
+from services.kernel.scene import SimFaults
 
 
 class FaultModel:

@@ -11,8 +11,8 @@ from dataclasses import dataclass, field
 
 from shapely.geometry import LineString, Point, Polygon
 
-from services.bus import messages as m
-from services.robot_bridge import stretch_model as sm
+from services.kernel import messages as m
+from services.kernel import stretch as sm
 
 BOUNDARY_SLACK_M = 0.001
 STALE_AFTER_NS = 5_000_000_000

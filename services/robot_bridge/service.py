@@ -25,17 +25,22 @@ from typing import Any
 import msgspec
 import zenoh
 
-from services.bus import messages as m
 from services.bus.clock import ManualClock, WallClock
 from services.bus.service import run_service
-from services.robot_bridge import checkpoint
+from services.kernel import messages as m
+from services.kernel.errors import InputError, SceneError
+from services.kernel.ids import step_index_of
+from services.kernel.scene import Scene, SimFaults
+from services.kernel.scene_loader import checked_scene, load_scene
+from services.robot_bridge import (
+    checkpoint,
+    stretch_backend,  # noqa: F401 - registers --backend stretch
+)
 from services.robot_bridge.backend import BACKENDS, BackendOptions, BackendUnavailable, RobotBackend
-from services.robot_bridge.events import EventError, ScheduledEvent, check_event_objects, due, parse_event
+from services.robot_bridge.events import ScheduledEvent, arm, check_event_objects, due, parse_event
 from services.robot_bridge.pacing import Pacer
-from services.robot_bridge.safety import CommandContext, check_command
-from services.robot_bridge.stretch_backend import MocapPose, StretchBodyBackend
-from services.scene.load import SceneError, load_scene, scene_from_dict
-from services.scene.model import Scene, SimFaults
+from services.robot_bridge.safety import check_command
+from services.robot_bridge.sim_backend import SimStretch  # registers --backend sim
 
 SERVICE = "bridge"
 SHUTDOWN_LINGER_S = 0.3
@@ -62,6 +67,8 @@ class BridgeService:
         self.checkpoint_path = checkpoint_path
         self._saved_at = float("-inf")
         self._changed = True
+        self._readiness: list[str] = []
+        """The not-ready reasons last logged (a ready robot needs no announcement)."""
 
     def now_ns(self) -> int:
         return self.clock.now_ns() if self.clock is not None else self.bus.clock.now_ns()
@@ -69,14 +76,24 @@ class BridgeService:
     # -- inputs ---------------------------------------------------------------
 
     def on_command(self, cmd: m.RobotCommand) -> None:
-        """Check a command; refuse it with the reason, or accept and start it."""
+        """Check a command; refuse it with the reason, or accept and start it.
+
+        A backend that is not ready (the real robot unhomed, runstopped...) refuses everything
+        but a stop with its reasons; one that knows its own limits (stretch_body's soft limits)
+        refuses a target outside them before anything moves.
+        """
         with self._lock:
-            reason = check_command(cmd, self._context())
+            not_ready = self.backend.not_ready
+            reason = "robot not ready: " + "; ".join(not_ready) if not_ready and cmd.kind != "stop" else None
+            reason = reason or check_command(cmd, self.backend.context(self.now_ns())) or self.backend.refusal(cmd)
             if reason:
                 self._feedback(cmd.command_id, "refused", reason)
                 self.bus.log("warning", f"refused {cmd.kind} {cmd.command_id}: {reason}")
                 return
             self._feedback(cmd.command_id, "accepted")
+            index = step_index_of(cmd.command_id)
+            if index is not None:  # events given as stepK+S start counting when step K begins
+                self.events = sorted(arm(self.events, index, self.now_ns()), key=lambda e: e.at_ns)
             self._senders[cmd.command_id] = cmd.header.sender
             self.backend.execute(cmd)
             self._changed = True
@@ -97,14 +114,13 @@ class BridgeService:
 
     def on_scene(self, msg: m.SceneMsg) -> None:
         """Without --scene the simulator takes the scene the episode publishes (while idle)."""
-        from services.robot_bridge.sim_backend import SimStretch
-
         with self._lock:
-            current = getattr(self.backend, "scene", None)
-            if self.backend.busy or (current is not None and current.name == msg.scene.get("name")):
+            sim = self.backend.simulation()
+            current = sim.scene if sim is not None else None
+            if self.backend.busy or (current is not None and current.name == msg.scene.name):
                 return
             try:
-                scene = scene_from_dict(msg.scene, source=f"{m.SCENE.key} ({msg.episode_id})")
+                scene = checked_scene(msg.scene, source=f"{m.SCENE.key} ({msg.episode_id})")
             except SceneError as exc:
                 self.bus.log("error", f"ignored scene: {exc}")
                 return
@@ -119,21 +135,22 @@ class BridgeService:
             if self.clock is not None:
                 self.clock.ns += round(dt_s * 1e9)
             now_ns = self.now_ns()
-            apply_event = getattr(self.backend, "apply_event", None)
+            sim = self.backend.simulation()
             for event in due(self.events, now_ns):
-                if apply_event is not None:
-                    self.bus.log("info", apply_event(event))
+                if sim is not None:
+                    self.bus.log("info", sim.apply_event(event))
                     self._changed = True
             self.backend.step(dt_s)
+            self._log_readiness()
+            self._publish_collisions()
             self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
             status = self.backend.state()
             self.bus.publish(m.ROBOT_STATE, m.RobotState(
                 base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
                 moving=status.moving, command_id=status.command_id,
                 last_feedback=getattr(self, "_last_feedback", None)))
-            truth = getattr(self.backend, "truth", None)
-            if truth is not None:
-                robot, bodies = truth()
+            if sim is not None:
+                robot, bodies = sim.truth()
                 self.bus.publish(m.SIM_TRUTH, m.SimTruth(robot=robot, bodies=bodies))
             self._publish_outcomes()
             self._checkpoint()
@@ -154,7 +171,7 @@ class BridgeService:
             away_s = max(0.0, (time.time_ns() - saved.wall_time_ns) / 1e9)
             if self.clock is not None:
                 self.clock.ns = saved.sim_time_ns + round(away_s * (self.speed or 1.0) * 1e9)
-            self.events = [e for e in self.events if e.at_ns > saved.sim_time_ns]
+            self.events = [e for e in self.events if e.after_step is not None or e.at_ns > saved.sim_time_ns]
             self.bus.log("warning", f"resumed the simulated world of {saved.scene_name} from "
                          f"{self.checkpoint_path} at {saved.sim_time_ns / 1e9:.2f} s (away {away_s:.1f} s)")
             if saved.running_command_id:
@@ -205,17 +222,30 @@ class BridgeService:
 
     # -- helpers ------------------------------------------------------------------
 
-    def _context(self) -> CommandContext:
-        context = getattr(self.backend, "context", None)
-        if context is not None:
-            return context(self.now_ns())
-        status = self.backend.state()
-        return CommandContext(now_ns=self.now_ns(), base=status.base,
-                              running_command_id=self.backend.command_id, held=status.held)
+    def _log_readiness(self) -> None:
+        """Log on tamp/log/bridge when the robot becomes ready or not (the backend re-checks while idle)."""
+        reasons = self.backend.not_ready
+        if reasons == self._readiness:
+            return
+        if reasons:
+            self.bus.log("warning", "robot not ready, refusing commands: " + "; ".join(reasons))
+        else:
+            self.bus.log("info", "robot ready, accepting commands")
+        self._readiness = list(reasons)
 
     def _feedback(self, command_id: str, status: str, reason: str = "") -> None:
         self._last_feedback = self.bus.publish(
             m.ROBOT_FEEDBACK, m.RobotFeedback(command_id=command_id, status=status, reason=reason))
+
+    def _publish_collisions(self) -> None:
+        """The simulator's collisions go out before the feedback of the command they failed."""
+        sim = self.backend.simulation()
+        for collision in sim.collisions() if sim is not None else []:
+            self._changed = True
+            self.bus.publish(m.SIM_COLLISION, collision)
+            self.bus.log("warning", f"collision: {collision.link}{' (held)' if collision.held else ''} with "
+                         f"{collision.object}, depth {collision.depth_m * 1000:.1f} mm at "
+                         "({:.3f}, {:.3f}, {:.3f})".format(*collision.position))
 
     def _publish_outcomes(self) -> None:
         for outcome in self.backend.outcomes():
@@ -230,7 +260,7 @@ class BridgeService:
 # -- the process ------------------------------------------------------------------
 
 
-class BridgeSetupError(ValueError):
+class BridgeSetupError(InputError):
     """A flag or file the bridge was started with is wrong (one line for the user)."""
 
 
@@ -245,30 +275,21 @@ def load_faults(path: str) -> SimFaults:
 
 
 def prepare(args: argparse.Namespace) -> tuple[Scene | None, SimFaults | None, list[ScheduledEvent]]:
-    """Scene, faults and events from the flags, or BridgeSetupError naming the bad one."""
+    """Scene, faults and events from the flags, or an InputError naming the bad one."""
     if args.rate <= 0.0:
         raise BridgeSetupError(f"--rate {args.rate}: must be > 0 Hz")
     if args.speed < 0.0:
         raise BridgeSetupError(f"--speed {args.speed}: must be >= 0 (0: as fast as possible)")
-    try:
-        events = [parse_event(text) for text in args.event]
-    except EventError as exc:
-        raise BridgeSetupError(str(exc)) from None
+    events = [parse_event(text) for text in args.event]
     if events and args.backend != "sim":
         raise BridgeSetupError("--event needs --backend sim (events change the simulated world)")
-    scene = None
-    if args.scene:
-        try:
-            scene = load_scene(args.scene)
-        except SceneError as exc:
-            raise BridgeSetupError(str(exc)) from None
+    scene = load_scene(args.scene) if args.scene else None
     if events:
         if scene is None:
             raise BridgeSetupError("--event needs --scene (events name the scene's objects)")
-        try:
-            check_event_objects(events, {o.name for o in scene.objects})
-        except EventError as exc:
-            raise BridgeSetupError(str(exc)) from None
+        check_event_objects(events, {o.name for o in scene.objects})
+    if getattr(args, "check", False) and args.backend != "stretch":
+        raise BridgeSetupError("--check needs --backend stretch (it checks the real robot through stretch_body)")
     faults = load_faults(args.faults) if args.faults else None
     if getattr(args, "state", None) and (args.backend != "sim" or scene is None):
         raise BridgeSetupError("--state needs --backend sim and --scene (it saves the simulated world of a scene)")
@@ -276,23 +297,25 @@ def prepare(args: argparse.Namespace) -> tuple[Scene | None, SimFaults | None, l
 
 
 def load_checkpoint(args: argparse.Namespace, scene: Scene | None) -> checkpoint.SimCheckpoint | None:
-    """The checkpoint to resume from (None: start the scene afresh), or BridgeSetupError."""
+    """The checkpoint to resume from (None: start the scene afresh), or CheckpointError."""
     if not getattr(args, "state", None) or scene is None:
         return None
+    return checkpoint.load(Path(args.state), scene)
+
+
+def report_preflight(backend: RobotBackend) -> int:
+    """``--check``: print the started robot's report (the preflight), release it; 0 when ready, 1 when not."""
     try:
-        return checkpoint.load(Path(args.state), scene)
-    except checkpoint.CheckpointError as exc:
-        raise BridgeSetupError(str(exc)) from None
+        print(backend.report())
+        return 1 if backend.not_ready else 0
+    finally:
+        backend.close()
 
 
 def run_bridge(args: argparse.Namespace) -> int:
     """`tamp bridge`: exit 2 on bad flags or files, 1 if the backend cannot start, else run until stopped."""
-    try:
-        scene, faults, events = prepare(args)
-        saved = load_checkpoint(args, scene)
-    except BridgeSetupError as exc:
-        print(f"tamp bridge: {exc}", file=sys.stderr)
-        return 2
+    scene, faults, events = prepare(args)
+    saved = load_checkpoint(args, scene)
     opts = BackendOptions(scene=scene, faults=faults or (scene.sim if scene else SimFaults()))
     try:
         backend = BACKENDS[args.backend](opts)
@@ -300,6 +323,10 @@ def run_bridge(args: argparse.Namespace) -> int:
     except BackendUnavailable as exc:
         print(f"tamp bridge: {exc}", file=sys.stderr)
         return 1
+    if getattr(args, "check", False):
+        return report_preflight(backend)
+    if not backend.simulated:
+        print(backend.report(), file=sys.stderr)
     clock = ManualClock() if backend.simulated else None
     holder: dict[str, Any] = {}
 
@@ -311,10 +338,8 @@ def run_bridge(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_COMMAND, service.on_command)
         if scene is None and backend.simulated:
             bus.subscribe(m.SCENE, service.on_scene)
-        if isinstance(backend, StretchBodyBackend):  # measure the base with mocap when it reports
-            mocap = MocapPose()
-            backend.pose_source = mocap
-            bus.subscribe(m.WORLD_STATE, mocap.update)
+        if not backend.simulated:  # a simulator is the truth mocap sees: nothing to learn from it
+            bus.subscribe(m.WORLD_STATE, backend.observe)
 
         def on_liveliness(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:

@@ -7,14 +7,22 @@ the scene, the fault seed, the commands and the tick length.
 
 from __future__ import annotations
 
-from collections.abc import Generator
-
 import numpy as np
 
-from services.bus import messages as m
-from services.robot_bridge import stretch_model as sm
+from services.kernel import messages as m
+from services.kernel import stretch as sm
+from services.kernel.pose import Frame, yaw_matrix
+from services.kernel.scene import Scene, SimFaults
+from services.kernel.speed_profile import SpeedProfile
 from services.robot_bridge.arm_controller import ArmJoints, follow_arm_waypoints, move_joint
-from services.robot_bridge.backend import Outcome, RobotStatus
+from services.robot_bridge.backend import (
+    CommandRunner,
+    Job,
+    RobotStatus,
+    Ticks,
+    arm_and_gripper,
+    register_backend,
+)
 from services.robot_bridge.base_controller import (
     HEADING_THRESHOLD_RAD,
     POSITION_THRESHOLD_M,
@@ -22,26 +30,30 @@ from services.robot_bridge.base_controller import (
     DriveLimits,
     follow_waypoints,
 )
+from services.robot_bridge.contact import (
+    ContactMonitor,
+    RobotPose,
+    collision_message,
+    collision_reason,
+    sim_roles,
+)
 from services.robot_bridge.events import ScheduledEvent
 from services.robot_bridge.faults import FaultModel
-from services.robot_bridge.geometry import Frame, frame_pose, yaw_matrix
 from services.robot_bridge.safety import CommandContext
 from services.robot_bridge.world import SimWorld
-from services.scene.model import Scene, SimFaults
 
 GRASP_TOLERANCE_M = 0.03
 """The gripper point must be this close to the object's grasp point for a grip to hold."""
 
-Job = Generator[None, None, tuple[str, str]]
-Ticks = Generator[None, None, str | None]
 
 
-class SimStretch:
+class SimStretch(CommandRunner):
     """A kinematic Stretch in a simulated world (the default backend)."""
 
     simulated = True
 
     def __init__(self, scene: Scene | None, faults: SimFaults | None = None) -> None:
+        super().__init__()
         self.scene = scene
         self.world = SimWorld(scene) if scene is not None else None
         faults = faults if faults is not None else (scene.sim if scene is not None else SimFaults())
@@ -50,24 +62,34 @@ class SimStretch:
                                start.theta if start else 0.0,
                                FaultModel(faults, POSITION_THRESHOLD_M, HEADING_THRESHOLD_RAD))
         self.joints = ArmJoints.stretch()
+        self.profile = SpeedProfile.of_scene(scene)
+        """What every motion moves at: the planner's speeds, or the scene's robot.speed_profile."""
+        self._speeds: dict[str, float] = {}
         self._dt = [0.02]
-        self._job: Job | None = None
-        self._command: m.RobotCommand | None = None
-        self._outcomes: list[Outcome] = []
         self.grip_fails: set[str] = set()
+        self.contact = ContactMonitor(scene) if scene is not None else None
+        self._collisions: list[m.Collision] = []
 
     # -- the backend interface -------------------------------------------------
 
-    @property
-    def busy(self) -> bool:
-        return self._job is not None
-
-    @property
-    def command_id(self) -> str | None:
-        return self._command.command_id if self._command is not None else None
+    not_ready: list[str] = []
+    """A simulator is always ready."""
 
     def start(self) -> None:
         """Nothing to connect to."""
+
+    def report(self) -> str:
+        return f"simulated Stretch, scene {self.scene.name if self.scene else '(from tamp/scene)'}"
+
+    def refusal(self, command: m.RobotCommand) -> str | None:
+        """The safety check knows the simulator's limits: nothing more to refuse."""
+        return None
+
+    def observe(self, world: m.WorldState) -> None:
+        """The simulator is the truth mocap sees: nothing to learn from it."""
+
+    def simulation(self) -> SimStretch:
+        return self
 
     def close(self) -> None:
         self.stop("bridge shutting down")
@@ -76,32 +98,33 @@ class SimStretch:
         """Start a checked command (a stop ends the running one at once)."""
         if command.kind == "stop":
             self.stop(f"stop command {command.command_id}")
-            self._outcomes.append(Outcome(command.command_id, "succeeded"))
+            self._acknowledge(command)
             return
-        speeds = command.speeds
-        self.drive.limits = DriveLimits(speed_m_s=speeds.get("base_m_s", sm.BASE_MAX_SPEED_M_S),
-                                        rate_rad_s=speeds.get("base_rad_s", sm.BASE_MAX_RATE_RAD_S))
-        self._command = command
-        self._job = self._run(command)
+        profile = self.profile.capped(command.speeds)
+        self.drive.limits = DriveLimits(speed_m_s=profile.base_m_s, rate_rad_s=profile.base_rad_s,
+                                        accel_m_s2=profile.base_accel_m_s2,
+                                        angular_accel_rad_s2=profile.base_accel_rad_s2)
+        self.joints.lift.max_accel_m_s2 = profile.lift_accel_m_s2
+        self.joints.arm.max_accel_m_s2 = profile.arm_accel_m_s2
+        self._speeds = {"lift_m_s": profile.lift_m_s, "arm_m_s": profile.arm_m_s,
+                        "gripper_m_s": profile.gripper_m_s}
+        self._begin(command, self._run(command))
 
     def step(self, dt_s: float) -> None:
         """One control tick: advance the running command, carry the held object."""
         self._dt[0] = dt_s
-        if self._job is not None:
-            try:
-                next(self._job)
-            except StopIteration as done:
-                status, reason = done.value
-                self._finish(status, reason)
+        # the contact this tick makes is judged under the command that made it; while idle, under the last
+        # one: after a gofromto the open fingers stay around the object its grip will close on
+        moved_by = self._command or self._last_command
+        self._advance()
         self._carry()
+        self._check_contact(moved_by)
 
     def stop(self, reason: str) -> None:
         """Halt every joint now; the running command ends as stopped."""
         self.drive.halt()
         self.joints.halt()
-        if self._job is not None:
-            self._job.close()
-            self._finish("stopped", reason)
+        self._abort(reason)
 
     def state(self) -> RobotStatus:
         grasp = self.world.grasp if self.world is not None else None
@@ -113,8 +136,9 @@ class SimStretch:
             moving=self.busy or self.drive.moving or self.joints.moving,
             command_id=self.command_id or "")
 
-    def outcomes(self) -> list[Outcome]:
-        done, self._outcomes = self._outcomes, []
+    def collisions(self) -> list[m.Collision]:
+        """Collisions found since the last call, in order (the bridge publishes them)."""
+        done, self._collisions = self._collisions, []
         return done
 
     # -- what the bridge needs beyond the interface ----------------------------
@@ -136,7 +160,7 @@ class SimStretch:
     def truth(self) -> tuple[m.Pose, list[m.TruthBody]]:
         """Ground truth: the robot's 3-D pose and every body."""
         pose = self.drive.pose
-        robot = frame_pose(Frame(yaw_matrix(pose.theta), np.array([pose.x, pose.y, 0.0])))
+        robot = Frame.from_base(pose).pose()
         return robot, self.world.truth_bodies() if self.world is not None else []
 
     def gripper_frame(self) -> Frame:
@@ -170,11 +194,24 @@ class SimStretch:
     # -- command execution -------------------------------------------------------
 
     def _finish(self, status: str, reason: str) -> None:
-        assert self._command is not None
-        self._outcomes.append(Outcome(self._command.command_id, status, reason))
-        self._job = None
-        self._command = None
+        super()._finish(status, reason)
         self.drive.limits = DriveLimits()
+
+    def _check_contact(self, moved_by: m.RobotCommand | None) -> None:
+        """The robot's URDF links against the world (contact.py): a collision stops it and fails the command."""
+        if self.contact is None or self.world is None:
+            return
+        status = self.state()
+        hits = self.contact.check(RobotPose.of(status.base, status.arm), self.world.bodies,
+                                  sim_roles(self.world, moved_by))
+        if not hits:
+            return
+        self._collisions += [collision_message(h, status.base, status.arm, self.command_id or "") for h in hits]
+        self.drive.halt()
+        self.joints.halt()
+        if self._job is not None:
+            self._job.close()
+            self._finish("failed", collision_reason(hits[0]))
 
     def _carry(self) -> None:
         if self.world is not None:
@@ -182,24 +219,20 @@ class SimStretch:
 
     def _run(self, cmd: m.RobotCommand) -> Job:
         """pre_arm, base, then arm and gripper in the order the trajectory asks."""
-        traj, dt, speeds = cmd.trajectory, self._dt, cmd.speeds
+        traj, dt, speeds = cmd.trajectory, self._dt, self._speeds
         reason = yield from follow_arm_waypoints(self.joints, traj.pre_arm, dt, speeds)
         if reason:
             return "failed", f"pre_arm: {reason}"
-        reason = yield from follow_waypoints(self.drive, traj.base, dt)
+        # a robot standing against an obstacle backs away from it rather than turning in place into it
+        backing_out = self.contact is not None and self.contact.colliding
+        reason = yield from follow_waypoints(self.drive, traj.base, dt, backing_out=backing_out)
         if reason:
             return "failed", reason
-        phases = [self._arm_phase(cmd), self._gripper_phase(cmd)]
-        if traj.gripper_first:
-            phases.reverse()
-        for phase in phases:
-            reason = yield from phase
-            if reason:
-                return "failed", reason
-        return "succeeded", ""
+        reason = yield from arm_and_gripper(traj, self._arm_phase(cmd), self._gripper_phase(cmd))
+        return ("failed", reason) if reason else ("succeeded", "")
 
     def _arm_phase(self, cmd: m.RobotCommand) -> Ticks:
-        reason = yield from follow_arm_waypoints(self.joints, cmd.trajectory.arm, self._dt, cmd.speeds)
+        reason = yield from follow_arm_waypoints(self.joints, cmd.trajectory.arm, self._dt, self._speeds)
         if reason:
             return reason
         if cmd.effect:
@@ -210,7 +243,7 @@ class SimStretch:
         return None
 
     def _gripper_phase(self, cmd: m.RobotCommand) -> Ticks:
-        cap = cmd.speeds.get("gripper_m_s")
+        cap = self._speeds.get("gripper_m_s")
         if cmd.kind == "grip":
             return (yield from self._grip(cmd))
         if cmd.kind == "ungrip":
@@ -243,10 +276,11 @@ class SimStretch:
         if self.joints.gripper.position_m + 1e-9 < width:
             return (f"grip {name}: the gripper is open {self.joints.gripper.position_m:.3f} m, "
                     f"narrower than the object ({width:.3f} m)")
-        reason = yield from move_joint(self.joints.gripper, width, self._dt, cmd.speeds.get("gripper_m_s"))
+        reason = yield from move_joint(self.joints.gripper, width, self._dt, self._speeds.get("gripper_m_s"))
         if reason:
             return f"grip {name}: {reason}"
         world.attach(name, loc, self.gripper_frame())
         return None
 
 
+register_backend("sim", lambda opts: SimStretch(opts.scene, opts.faults))

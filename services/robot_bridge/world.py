@@ -9,15 +9,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
-from services.bus import messages as m
-from services.robot_bridge.geometry import (
-    Frame,
-    frame_pose,
-    inside_footprint,
-    object_frame,
-)
-from services.scene.model import Manipulation, Scene, SceneObject
+from services.kernel import messages as m
+from services.kernel.contents import initial_has
+from services.kernel.pose import Frame
+from services.kernel.scene import Manipulation, Scene, SceneObject
 
 CONTAINER_FLOOR_M = 0.0
 """Thickness of a container's floor: a released object rests this far above its bottom face."""
@@ -25,6 +23,18 @@ DO_RADIUS_M = 0.05
 """For a non-container sender the tool tip must be this close to its manipulation point."""
 REST_TOLERANCE_M = 0.02
 """A surface up to this far above an object's bottom still catches it (it was resting on it)."""
+
+
+def footprint(obj: SceneObject, frame: Frame) -> Polygon:
+    """The object's bounding box seen from above (length along its x, width along its y)."""
+    hl, hw = obj.properties.length / 2.0, obj.properties.width / 2.0
+    corners = [frame.apply((sx * hl, sy * hw, 0.0))[:2] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    return Polygon(corners)
+
+
+def inside_footprint(obj: SceneObject, frame: Frame, point: np.ndarray) -> bool:
+    """Whether a world point lies over the object's footprint (boundary included)."""
+    return bool(footprint(obj, frame).buffer(1e-9).covers(shapely.Point(float(point[0]), float(point[1]))))
 
 
 @dataclass
@@ -75,11 +85,9 @@ class SimWorld:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
-        from services.mocap.facts import initial_has  # the contents geometry gives (a tool in a pot)
-
         has = initial_has(scene)
         self.bodies: dict[str, Body] = {
-            obj.name: Body(spec=obj, frame=object_frame(obj), has=set(has.get(obj.name, set())))
+            obj.name: Body(spec=obj, frame=Frame.from_object_pose(obj.pose), has=set(has.get(obj.name, set())))
             for obj in sorted(scene.objects, key=lambda o: o.name)
         }
         self.grasp: Grasp | None = None
@@ -220,7 +228,7 @@ class SimWorld:
 
     def truth_bodies(self) -> list[m.TruthBody]:
         """Every body's pose, sorted affordances it has, and presence (sorted by name)."""
-        return [m.TruthBody(name=b.name, pose=frame_pose(b.frame), has=sorted(b.has), present=b.present)
+        return [m.TruthBody(name=b.name, pose=b.frame.pose(), has=sorted(b.has), present=b.present)
                 for b in self.bodies.values()]
 
 

@@ -12,6 +12,8 @@ from typing import Any, Literal, get_args, get_origin
 
 import msgspec
 
+from services.kernel.step import Step
+
 
 def example(tp: Any, depth: int = 0) -> Any:
     """A non-default value of type ``tp`` (structs get every field filled)."""
@@ -40,6 +42,8 @@ def example(tp: Any, depth: int = 0) -> Any:
                 continue
             kwargs[name] = example(hints[name], depth + 1)
         return tp(**kwargs)
+    if tp is Step:
+        return Step.parse("move ladle loc1 pot loc1")
     if tp is bool:
         return True
     if tp is int:

@@ -6,7 +6,7 @@ import jsonschema
 import msgspec
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from tests.bus.examples import example
 
 TOPIC_IDS = [t.key for t in m.TOPICS]
@@ -31,7 +31,7 @@ def test_wire_form_validates_against_recorded_schema(topic: m.Topic) -> None:
 def test_missing_required_field_is_refused_with_its_name(topic: m.Topic) -> None:
     required = [f.encode_name for f in msgspec.inspect.type_info(topic.type).fields if f.required]
     assert required, f"{topic.type.__name__} should require its payload fields"
-    wire = msgspec.to_builtins(example(topic.type))
+    wire = m.to_builtins(example(topic.type))
     del wire[required[0]]
     with pytest.raises(msgspec.ValidationError, match=required[0]):
         m.decode(msgspec.json.encode(wire), topic.type)
@@ -55,7 +55,7 @@ def test_other_schema_version_is_refused() -> None:
     (("sim_time_ns",), 10**30), (("sim_time_ns",), -1)])
 def test_counters_and_stamps_outside_int64_are_refused_where_they_are(path: tuple[str, ...], value: int) -> None:
     """One bad clock message must not push every follower's clock to the year 10^13."""
-    wire = msgspec.to_builtins(example(m.SimClock))
+    wire = m.to_builtins(example(m.SimClock))
     target = wire
     for part in path[:-1]:
         target = target[part]

@@ -10,6 +10,8 @@ import pytest
 
 from tests.netutil import free_port
 
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parents[2]
 
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import msgspec
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from tests.bus.examples import example
 
 VALID_HEADER = {"sender": "fuzzer", "seq": 0, "stamp_ns": 0, "version": m.SCHEMA_VERSION}
@@ -23,7 +23,7 @@ def valid_dict(msg_type: type) -> dict[str, Any]:
     """A populated, valid message of ``msg_type`` as a JSON-ready dict (header valid, stamp 0)."""
     msg = example(msg_type)
     msg.header = m.Header(sender="fuzzer", seq=0, stamp_ns=0)
-    return msgspec.to_builtins(msg)
+    return m.to_builtins(msg)
 
 
 def _json(doc: Any) -> bytes:

@@ -12,24 +12,27 @@ import math
 from pathlib import Path
 
 import msgspec
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.bus import messages as m
-from services.motion.primitives import plan_motion
-from services.motion.simulate import apply_motion, initial_world
-from services.robot_bridge import stretch_model as sm
+from services.kernel import messages as m
+from services.kernel import stretch as sm
+from services.kernel.errors import StepError
+from services.kernel.scene_loader import load_scene
+from services.kernel.step import Step
+from services.motion.motion_planner import plan_motion
 from services.robot_bridge.safety import SPEED_LIMITS, check_command
 from services.robot_bridge.sim_backend import SimStretch
-from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.guard import no_hang
+from tests.motion.worlds import after, initial_world
+from tests.tiers import examples
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE = load_scene(REPO / "scenes" / "soup_demo1.json")
-SCENE_DICT = scene_to_dict(SCENE)
-WORLD = initial_world(SCENE_DICT, SCENE)
+WORLD = initial_world(SCENE)
 NAMES = sorted(o.name for o in SCENE.objects)
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 any_float = st.floats(allow_nan=True, allow_infinity=True)
 
@@ -41,7 +44,7 @@ PLAN = ["gofromto idle loc1 ladle loc1", "grip ladle loc1", "move ladle loc1 pot
 names = st.sampled_from([*NAMES, "idle", "ghost"])
 locs = st.sampled_from(["loc1", "loc2", "loc3", "loc0", "loc-1", "loc", "loc99", "loc\u00b2", "loc\u0661"])
 tokens = st.one_of(names, locs, st.text(max_size=6))
-steps = st.one_of(
+step_texts = st.one_of(
     st.sampled_from(PLAN),
     st.builds(lambda a, b, c, d: f"gofromto {a} {b} {c} {d}", names, locs, names, locs),
     st.builds(lambda a, b, c, d: f"move {a} {b} {c} {d}", names, locs, names, locs),
@@ -52,6 +55,18 @@ steps = st.one_of(
               st.lists(tokens, max_size=6)),
     st.text(max_size=30),
 )
+
+
+def _parsed(text: str) -> Step | None:
+    """The step a text names, or None where decoding a request would drop it as malformed."""
+    try:
+        return Step.parse(text)
+    except StepError:
+        return None
+
+
+steps = step_texts.map(_parsed).filter(lambda step: step is not None)
+"""Steps that decode: the motion planner only ever gets these (the bus drops the rest, counted)."""
 
 
 def _numbers(low: float, high: float, wild: bool) -> st.SearchStrategy[float]:
@@ -104,10 +119,11 @@ def _demo_worlds() -> list[m.MotionWorld]:
     """The world before each step of demo 1's plan (each step planned and applied in turn)."""
     out = [WORLD]
     for step in PLAN[:-1]:
-        request = m.MotionRequest(request_id="demo", step=step, mode="simulate", seed=0, world=out[-1])
+        request = m.MotionRequest(request_id="demo", step=Step.parse(step), mode="simulate", seed=0,
+                                  world=out[-1])
         reply = plan_motion(request)
         assert reply.feasible, (step, reply.reason)
-        out.append(apply_motion(out[-1], reply))
+        out.append(after(out[-1], reply))
     return out
 
 
@@ -126,11 +142,11 @@ def demo_requests(draw: st.DrawFn) -> m.MotionRequest:
     robot = m.BaseState(world.robot.x + draw(nudge), world.robot.y + draw(nudge),
                         world.robot.theta + draw(nudge))
     world = msgspec.structs.replace(world, objects=objects, robot=robot)
-    return m.MotionRequest(request_id="fuzz", step=PLAN[index], mode="simulate",
+    return m.MotionRequest(request_id="fuzz", step=Step.parse(PLAN[index]), mode="simulate",
                            seed=draw(st.integers(0, 50)), world=world)
 
 
-@settings(SETTINGS, max_examples=30)  # real planning: ~0.1 s a request
+@settings(SETTINGS, max_examples=examples(30))  # real planning: ~0.1 s a request
 @given(request=demo_requests())
 def test_plan_motion_on_demo_steps_in_moved_worlds(request):
     test_plan_motion_answers_every_request.hypothesis.inner_test(request)
@@ -169,7 +185,7 @@ commands = st.builds(
     m.RobotCommand,
     command_id=st.one_of(st.just("c1"), st.text(max_size=4)),
     kind=st.sampled_from(["trajectory", "grip", "ungrip", "stop"]),
-    step=st.text(max_size=10),
+    step=st.one_of(st.none(), st.sampled_from(PLAN).map(Step.parse)),
     trajectory=trajectories,
     object=st.one_of(st.just(""), st.sampled_from([*NAMES, "ghost"])),
     grasp_loc=st.one_of(st.none(), st.integers(-3, 5)),
@@ -214,7 +230,7 @@ def _within_limits(cmd: m.RobotCommand) -> bool:
                for name, v in cmd.speeds.items())
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(200), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cmd=st.one_of(plausible_commands, commands),
        stamp_ns=st.one_of(st.integers(9 * 10**9, 10**10), st.integers(0, 10**10)))
 def test_check_command_refuses_or_passes_and_the_robot_runs_what_passes(cmd, stamp_ns):
@@ -238,9 +254,26 @@ def test_check_command_refuses_or_passes_and_the_robot_runs_what_passes(cmd, sta
 
 
 def test_regressions_found_by_fuzzing_are_refusals():
-    """A superscript digit passed str.isdigit() and then int() raised; numpy raised on a negative seed."""
-    for step, seed in [("grip ladle loc\u00b2", 0), ("gofromto idle loc1 ladle loc\u00b2", 0),
-                       ("gofromto idle loc1 ladle loc1", -1)]:
-        request = m.MotionRequest(request_id="r", step=step, mode="simulate", seed=seed, world=WORLD)
-        reply = plan_motion(request)
-        assert not reply.feasible and reply.stage == "bad_step" and reply.reason, (step, seed, reply)
+    """A superscript digit passed str.isdigit() and then int() raised (now the step does not decode);
+    numpy raised on a negative seed."""
+    for text in ("grip ladle loc\u00b2", "gofromto idle loc1 ladle loc\u00b2"):
+        with pytest.raises(StepError, match="not a location"):
+            Step.parse(text)
+        payload = m.encode(m.MotionRequest(request_id="r", step=Step.parse("grip ladle loc1"), mode="simulate",
+                                           seed=0, world=WORLD)).replace(b"grip ladle loc1", text.encode())
+        with pytest.raises(msgspec.ValidationError, match=r"\$\.step"):
+            m.decode(payload, m.MotionRequest)
+    request = m.MotionRequest(request_id="r", step=Step.parse("gofromto idle loc1 ladle loc1"), mode="simulate",
+                              seed=-1, world=WORLD)
+    reply = plan_motion(request)
+    assert not reply.feasible and reply.stage == "bad_step" and reply.reason, reply
+
+
+@given(text=st.text(max_size=40))
+def test_a_step_text_parses_to_its_own_words_or_is_refused_in_one_line(text):
+    try:
+        step = Step.parse(text)
+    except StepError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        return
+    assert str(step) == " ".join(text.split()) and Step.parse(str(step)) == step

@@ -23,20 +23,22 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.writer import Writer
 
-from services.bus import messages as m
 from services.bus.session import attachment_for
-from services.motion.primitives import plan_motion
-from services.motion.simulate import initial_world
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
+from services.kernel.step import Step
+from services.motion.motion_planner import plan_motion
 from services.recorder.episode_writer import EpisodeWriter
 from services.recorder.logfile import LogError, read_messages
 from services.replay.verify import verify_messages
-from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.guard import no_hang
 from tests.fuzz.mutate import mutated_bytes
+from tests.motion.worlds import initial_world
 from tests.netutil import router_in_thread
+from tests.tiers import examples
 
 REPO = Path(__file__).resolve().parents[2]
-SETTINGS = settings(max_examples=100, deadline=None,
+SETTINGS = settings(max_examples=examples(100), deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 MS = 1_000_000
 
@@ -44,8 +46,9 @@ MS = 1_000_000
 def _episode_log() -> tuple[bytes, int]:
     """A small real log (clock, robot state, a motion request and its reply) in several chunks."""
     scene = load_scene(REPO / "scenes" / "soup_demo1.json")
-    request = m.MotionRequest(request_id="r1", step="gofromto idle loc1 ladle loc1", mode="simulate", seed=0,
-                              world=initial_world(scene_to_dict(scene), scene))
+    request = m.MotionRequest(request_id="r1", step=Step.parse("gofromto idle loc1 ladle loc1"),
+                              mode="simulate", seed=0,
+                              world=initial_world(scene))
     request.header = m.Header(sender="planner", seq=0, stamp_ns=5 * MS)
     reply = plan_motion(request)
     reply.header = m.Header(sender="motion", seq=0, stamp_ns=6 * MS)
@@ -141,13 +144,14 @@ ODD_PAYLOADS = [
 ]
 
 
-@pytest.mark.parametrize("schema_id", ["tamp.X/v1", "tamp.X/v\u00b2", "no version", "deep", "tamp.X/v99"])
+@pytest.mark.parametrize("schema_id", [f"tamp.X/v{m.SCHEMA_VERSION}", "tamp.X/v\u00b2", "no version", "deep",
+                                       "tamp.X/v99", f"tamp.X/v{m.SCHEMA_VERSION - 1}"])
 def test_handmade_logs_with_malformed_messages(tmp_path, schema_id):
     """Regression: a 'v²' schema id crashed int(); deep nesting (schema or message) raised RecursionError."""
     path = tmp_path / "handmade.mcap"
     _handmade_log(path, schema_id, ODD_PAYLOADS)
     messages = _read_and_verify(path)
-    if schema_id.endswith("/v99"):
+    if schema_id.endswith(("/v99", f"/v{m.SCHEMA_VERSION - 1}")):
         assert messages is None  # another schema version is refused with one line
     else:
         assert messages is not None and len(messages) == len(ODD_PAYLOADS)
@@ -176,6 +180,7 @@ def _damaged_files(tmp_path: Path) -> dict[str, Path]:
     return out
 
 
+@pytest.mark.integration
 def test_tamp_replay_on_damaged_logs(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     unreadable = {"random.mcap", "empty.mcap"}
@@ -211,7 +216,7 @@ attachments = st.one_of(
 keys = st.sampled_from([t.key for t in m.TOPICS if "*" not in t.key] + ["tamp/log/x", "tamp/nope", "other"])
 
 
-@settings(SETTINGS, max_examples=60)
+@settings(SETTINGS, max_examples=examples(60))
 @given(samples=st.lists(st.tuples(keys, st.one_of(st.binary(max_size=200), st.just(m.encode(m.SimClock(
     sim_time_ns=1, speed=1.0)))), attachments), min_size=1, max_size=20))
 def test_the_recorder_writes_or_counts_every_sample(tmp_path_factory, samples):

@@ -12,14 +12,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from tests.fuzz.guard import no_hang
 from tests.fuzz.malformed import REFUSED_KINDS, refused_payloads, struct_types, valid_dict
 from tests.fuzz.mutate import json_values, mutated_bytes, mutated_documents
+from tests.tiers import examples
 
 TYPES = struct_types()
 REFUSALS = (msgspec.ValidationError, msgspec.DecodeError)
-SETTINGS = settings(max_examples=200, deadline=None)
+SETTINGS = settings(max_examples=examples(200), deadline=None)
 
 
 def _decode_or_refuse(payload: bytes, msg_type: type) -> object | None:

@@ -14,12 +14,13 @@ from pathlib import Path
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
 from services.mocap.pipeline import MocapPipeline
 from services.mocap.sim_source import SimMocap
-from services.scene.load import load_scene
 from tests.fakebus import FakeBus
 from tests.fuzz.guard import no_hang
+from tests.tiers import examples
 
 SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
 NAMES = sorted(o.name for o in SCENE.objects)
@@ -55,7 +56,7 @@ inputs = st.lists(st.one_of(
 ), min_size=1, max_size=12)
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(120), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(messages=inputs)
 @example(messages=[  # regression: the largest stamp, and a jump to it, through the viewer poses' protobuf
     ("truth", _stamped(m.SimTruth(robot=m.Pose(position=(0.0, 0.0, 0.0)), bodies=[]), 0, "bridge")),

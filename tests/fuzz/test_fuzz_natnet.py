@@ -19,19 +19,20 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
 from services.mocap import natnet_protocol as proto
 from services.mocap.frame_filter import TRUNCATED_PACKET
 from services.mocap.natnet_source import PARSE_ERRORS, BoundedPacketBuffer, NatNetDecoder
 from services.mocap.pipeline import MocapPipeline
-from services.scene.load import load_scene
 from tests.fakebus import FakeBus
 from tests.fuzz.guard import no_hang
+from tests.tiers import examples
 
 SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
 NAMES = sorted(o.name for o in SCENE.objects) + ["stretch"]
 DESCRIPTIONS = [proto.BodyDescription(name, i + 1) for i, name in enumerate(NAMES)]
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=examples(150), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 HANG_S = 5.0
 
 

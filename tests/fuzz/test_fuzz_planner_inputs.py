@@ -15,12 +15,13 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
 from services.planner.executive import Executive, Timeouts
-from services.planner.planner import Planner
-from services.scene.load import load_scene
+from services.planner.symbolic_planner import Planner
 from tests.fakebus import FakeBus
 from tests.fuzz.guard import no_hang
+from tests.tiers import examples
 
 SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
 NAMES = sorted(o.name for o in SCENE.objects)
@@ -63,7 +64,7 @@ def test_unknown_held_object_ends_the_episode_with_a_reason():
     assert state == "failed" and "planner error" in reason, reason
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # Fast Downward runs
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])  # Fast Downward runs
 @given(facts_=facts, real=st.booleans(), held=st.one_of(st.none(), objects),
        held_loc=st.one_of(st.none(), st.integers(-2, 9)))
 def test_any_world_state_ends_the_episode_with_a_status(facts_, real, held, held_loc):

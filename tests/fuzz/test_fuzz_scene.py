@@ -19,14 +19,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from services.scene.load import SceneError, load_scene, scene_from_dict, scene_to_dict
+from services.kernel.scene_loader import SceneError, load_scene, scene_from_dict, scene_to_dict
 from tests.fuzz.guard import no_hang
 from tests.fuzz.mutate import mutated_bytes, mutated_documents
+from tests.tiers import examples
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE_FILES = sorted((REPO / "scenes").glob("*.json"))
 SCENES = {p.name: json.loads(p.read_text()) for p in SCENE_FILES}
-SETTINGS = settings(max_examples=120, deadline=None,
+SETTINGS = settings(max_examples=examples(120), deadline=None,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 HANG_S = 10.0
 
@@ -106,6 +107,7 @@ def _broken_files(tmp_path: Path) -> list[Path]:
     return paths
 
 
+@pytest.mark.integration
 def test_tamp_plan_on_broken_files_exits_2_with_one_line(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     for path in _broken_files(tmp_path):

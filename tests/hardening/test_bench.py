@@ -20,6 +20,7 @@ def test_every_listed_benchmark_file_exists_and_has_run() -> None:
         assert callable(load_benchmark(name).run), name
 
 
+@pytest.mark.integration
 def test_tamp_bench_quick_only_bus_writes_rows_with_the_keys(tmp_path: Path) -> None:
     out = tmp_path / "out.json"
     done = subprocess.run([sys.executable, "-m", "services.cli", "bench", "--quick", "--only", "bus",
@@ -35,6 +36,7 @@ def test_tamp_bench_quick_only_bus_writes_rows_with_the_keys(tmp_path: Path) -> 
     assert "bus one-way latency" in done.stdout   # the table printed the same rows
 
 
+@pytest.mark.integration
 def test_unknown_only_name_is_one_line_exit_2() -> None:
     done = subprocess.run([sys.executable, "-m", "services.cli", "bench", "--only", "warp"], cwd=REPO,
                           capture_output=True, text=True, timeout=60)

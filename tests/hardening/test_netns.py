@@ -30,10 +30,12 @@ from services.bus.secure import make_secure_profile
 from services.launcher import service_argvs
 from tests.netutil import wait_until
 
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parents[2]
 SCENE = REPO / "scenes" / "soup_demo1.json"
 PORT = 7447
-EPISODE_TIMEOUT_S = 180.0
+EPISODE_TIMEOUT_S = 300.0  # a bound on a hung episode only (a loaded machine runs it in about a minute)
 TAG = f"t{os.getpid() % 100000}"
 NAMESPACES = {"router": f"{TAG}r", "planning": f"{TAG}p", "robot": f"{TAG}e"}
 LINKS = {  # namespace -> (its veth, the router's veth, router address, its address)

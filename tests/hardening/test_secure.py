@@ -30,7 +30,10 @@ from services.bus.secure import (
     make_secure_profile,
     run_with_profile,
 )
+from tests.integration.episode import run_up
 from tests.netutil import free_port, wait_listening, wait_until
+
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 10.0
@@ -183,19 +186,12 @@ def test_tls_with_another_ca_is_refused(profile: SecureProfile, tmp_path: Path) 
 
 
 def test_tamp_up_secure_reaches_the_goal(tmp_path: Path) -> None:
-    endpoint = f"tls/127.0.0.1:{free_port()}"
-    done = subprocess.run([sys.executable, "-m", "services.cli", "up", "scenes/soup_demo1.json",
-                           "--speed", "0", "--secure", "--listen", endpoint,
-                           "--log", str(tmp_path / "secure.mcap"), "--timeout", "120"],
-                          cwd=REPO, capture_output=True, text=True, timeout=180)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    assert "goal holds" in done.stdout
+    episode = run_up("soup_demo1", tmp_path / "secure.mcap", "--secure", endpoint=f"tls/127.0.0.1:{free_port()}")
+    assert episode.code == 0, episode.out[-4000:]
+    assert "goal holds" in episode.out
     # Every service's output got through the ACL to the recorder (a key missing from WRITE_KEYS
     # would be dropped silently by the router and show up here).
-    from mcap.reader import make_reader
-
-    with open(tmp_path / "secure.mcap", "rb") as f:
-        topics = {channel.topic for _, channel, _ in make_reader(f).iter_messages()}
+    topics = set(episode.by_topic)
     expected = {"tamp/scene", "tamp/task", "tamp/plan", "tamp/episode/status", "tamp/motion/request",
                 "tamp/motion/reply", "tamp/robot/command", "tamp/robot/state", "tamp/robot/feedback",
                 "tamp/sim/clock", "tamp/mocap/frame", "tamp/world/state", "tamp/viz/transforms"}

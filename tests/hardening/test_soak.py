@@ -12,18 +12,25 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
+import pytest
+
 from services.bench import load_benchmark
-from services.scene.load import load_scene
+from services.kernel.scene_loader import load_scene
+from tests.integration.episode import Episode
 from tests.netutil import free_port
 from tests.paper import DEMO1_PLAN
+from tests.tiers import SHIPPED
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE = REPO / "scenes" / "clutter30.json"
 SOAK_SIM_S = 60.0
 RATE_HZ = 240
 BODIES = 30
+
+pytestmark = pytest.mark.integration
 
 
 def test_clutter30_is_demo1_with_30_bodies_in_every_frame() -> None:
@@ -80,10 +87,8 @@ def test_soak_recorder_keeps_every_frame(tmp_path: Path) -> None:
     assert int(meta["messages"]) == result.messages_logged
 
 
-def test_clutter30_episode_reaches_the_goal(tmp_path: Path) -> None:
-    log = tmp_path / "clutter30.mcap"
-    done = subprocess.run([sys.executable, "-m", "services.cli", "up", str(SCENE), "--speed", "0", "--log", str(log),
-                           "--listen", f"tcp/127.0.0.1:{free_port()}"], cwd=REPO, capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 0, (done.stdout + done.stderr)[-3000:]
-    assert "goal holds" in done.stdout
+@SHIPPED
+def test_clutter30_episode_reaches_the_goal(shipped_episode: Callable[[str], Episode]) -> None:
+    episode = shipped_episode("clutter30")
+    assert episode.code == 0, episode.out[-3000:]
+    assert "goal holds" in episode.out

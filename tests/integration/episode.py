@@ -1,23 +1,37 @@
-"""Run `tamp up` as a user would (a subprocess) and read back what its log holds."""
+"""Run `tamp up` as a user would (a subprocess) and read back what its log holds.
+
+``run_up`` runs an episode to its end. ``LiveEpisode`` follows one while it runs, so a test can act
+when something happens (a service's pid printed, the robot moving in a step) instead of after a
+fixed time: it reads the launcher's lines and hears the bus through a probe client of its own.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import re
+import signal
 import subprocess
 import sys
+import threading
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from mcap.reader import make_reader
 
-from services.bus import messages as m
+from services.bus.config import BusOptions, build_config
+from services.bus.session import Bus
+from services.kernel import messages as m
 from services.recorder.logfile import read_messages
 from tests.netutil import free_port
 
 REPO = Path(__file__).resolve().parents[2]
-EPISODE_TIMEOUT_S = 240
+EPISODE_TIMEOUT_S = 480
+"""Wall-clock bound on one episode: it only decides when a hung episode is given up. soup_and_sugar, the
+longest (14 steps), takes about 5 minutes on 2 cores loaded by other jobs; demo 1 about one."""
 
 
 @dataclass
@@ -47,13 +61,48 @@ class Episode:
                 for ch in summary.channels.values()]
 
 
-def run_up(scene: str, log: Path, *extra: str, port: int | None = None) -> Episode:
-    """`tamp up scenes/<scene>.json --speed 0 --log LOG ...`, then the log decoded by topic."""
-    port = port or free_port()
-    argv = [sys.executable, "-m", "services.cli", "up", str(REPO / "scenes" / f"{scene}.json"), "--speed", "0",
-            "--log", str(log), "--listen", f"tcp/127.0.0.1:{port}", *extra]
-    proc = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=EPISODE_TIMEOUT_S)
-    return read_episode(proc.returncode, proc.stdout + proc.stderr, log)
+def up_argv(scene: str | Path, log: Path, endpoint: str, *extra: str) -> list[str]:
+    """`tamp up SCENE --speed 0 --log LOG --listen ENDPOINT EXTRA`; a scene name means scenes/<name>.json.
+
+    A later ``--speed`` in ``extra`` wins (argparse keeps the last), for the tests whose property needs
+    simulated time to pass at a bounded rate; they say why.
+    """
+    path = scene if isinstance(scene, Path) else REPO / "scenes" / f"{scene}.json"
+    return [sys.executable, "-m", "services.cli", "up", str(path), "--speed", "0", "--log", str(log),
+            "--listen", endpoint, *extra]
+
+
+def run_up(scene: str | Path, log: Path, *extra: str, endpoint: str | None = None) -> Episode:
+    """`tamp up scenes/<scene>.json --speed 0 --log LOG ...`, then the log decoded by topic.
+
+    endpoint: where its router listens (default a free TCP port of this machine).
+    """
+    argv = up_argv(scene, log, endpoint or f"tcp/127.0.0.1:{free_port()}", *extra)
+    proc = subprocess.Popen(argv, cwd=REPO, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        out, _ = proc.communicate(timeout=EPISODE_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        out = stop_launcher(proc)
+        raise AssertionError(f"tamp up did not finish within {EPISODE_TIMEOUT_S} s:\n{out[-4000:]}") from None
+    finally:
+        # also when pytest-timeout or Ctrl-C interrupts the test: SIGINT, as a user's Ctrl-C, makes the
+        # launcher stop its services (each in a session of its own, so a SIGKILL of the launcher alone would
+        # leave them running, and loading the machine, for the rest of the suite)
+        if proc.poll() is None:
+            stop_launcher(proc)
+    return read_episode(proc.returncode, out, log)
+
+
+def stop_launcher(proc: subprocess.Popen) -> str:
+    """Stop a `tamp up` that is still running the way Ctrl-C does, so it stops its services; what it printed."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+    try:
+        out, _ = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+    return out or ""
 
 
 def read_episode(code: int, out: str, log: Path) -> Episode:
@@ -81,3 +130,123 @@ def plan_causes(episode: Episode) -> list[str]:
 
 def dump(obj: Any) -> str:
     return json.dumps(obj, indent=1, default=str)[:4000]
+
+
+_STARTED = re.compile(r"tamp up: (\w+) (?:up|died \(code -?\d+\); restarted) \(pid (\d+)\)")
+
+
+class LiveEpisode:
+    """`tamp up` while it runs: its lines, each service's pid, and what a probe client hears on the bus.
+
+    Every wait is on an event (a line printed, a message heard, the launcher's exit) with a deadline
+    that only decides when to give up, never a fixed time for something to happen.
+    """
+
+    def __init__(self, scene: str | Path, log: Path, *extra: str) -> None:
+        self.log = log
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.lines: list[str] = []
+        self.pids: dict[str, int] = {}
+        self.robot: m.RobotState | None = None
+        self.statuses: list[m.EpisodeStatus] = []
+        self.feedback: list[m.RobotFeedback] = []
+        self.clock_ns = 0
+        self._changed = threading.Condition()
+        self._probe: Bus | None = None
+        self.proc = subprocess.Popen(up_argv(scene, log, self.endpoint, *extra), cwd=REPO, text=True,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        self._reader = threading.Thread(target=self._read_lines, name="tamp-up-lines", daemon=True)
+        self._reader.start()
+
+    # -- what happens, as it happens --------------------------------------------------
+
+    def _read_lines(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith("tamp up: router up") and self._probe is None:
+                try:
+                    self._open_probe()  # the router listens: the probe connects before any service starts
+                except Exception as exc:  # noqa: BLE001 - reported by wait_for; the lines must still be read
+                    self.lines.append(f"(the test's probe could not connect: {exc})\n")
+            with self._changed:
+                self.lines.append(line)
+                started = _STARTED.search(line)
+                if started:
+                    self.pids[started.group(1)] = int(started.group(2))
+                self._changed.notify_all()
+        self.proc.wait()
+        with self._changed:
+            self._changed.notify_all()
+
+    def _open_probe(self) -> None:
+        bus = Bus("probe", build_config(BusOptions(connect=[self.endpoint])))
+        bus.subscribe(m.ROBOT_STATE, self._heard("robot"))
+        bus.subscribe(m.EPISODE_STATUS, self._heard("statuses"))
+        bus.subscribe(m.ROBOT_FEEDBACK, self._heard("feedback"))
+        bus.subscribe(m.SIM_CLOCK, self._on_clock)
+        self._probe = bus
+
+    def _heard(self, attribute: str) -> Callable[[Any], None]:
+        def callback(msg: Any) -> None:
+            with self._changed:
+                held = getattr(self, attribute)
+                if isinstance(held, list):
+                    held.append(msg)
+                else:
+                    setattr(self, attribute, msg)
+                self._changed.notify_all()
+        return callback
+
+    def _on_clock(self, msg: m.SimClock) -> None:
+        with self._changed:
+            if msg.header.sender == "bridge":
+                self.clock_ns = max(self.clock_ns, msg.sim_time_ns)
+
+    def wait_for(self, condition: Callable[[], bool], what: str, timeout_s: float = EPISODE_TIMEOUT_S) -> None:
+        """Block until ``condition`` holds (checked whenever a line or a message arrives).
+
+        Fails naming ``what`` with the launcher's output if the episode ends first or the deadline passes.
+        """
+        with self._changed:
+            ended = self._changed.wait_for(lambda: condition() or self.proc.poll() is not None, timeout_s)
+            if ended and condition():
+                return
+        raise AssertionError(f"{'the episode ended' if ended else f'{timeout_s:.0f} s passed'} before {what}:\n"
+                             + "".join(self.lines[-40:]))
+
+    def robot_in(self, command_id: str, moving: bool = True) -> bool:
+        """The latest robot state runs ``command_id`` (and moves); call inside wait_for's condition."""
+        return self.robot is not None and self.robot.command_id == command_id and self.robot.moving == moving
+
+    def kill(self, service: str) -> int:
+        """SIGKILL a service of the episode (its pid as the launcher printed it); the sim time it happened."""
+        with self._changed:
+            pid = self.pids.pop(service)
+            at_ns = self.clock_ns
+        os.kill(pid, signal.SIGKILL)
+        return at_ns
+
+    def finish(self, timeout_s: float = EPISODE_TIMEOUT_S) -> Episode:
+        """Wait for `tamp up` to end; the episode with its log decoded."""
+        try:
+            self.proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.close()
+            raise AssertionError(f"tamp up did not finish within {timeout_s:.0f} s:\n"
+                                 + "".join(self.lines[-40:])) from None
+        self._reader.join(10)
+        self.close()
+        return read_episode(self.proc.returncode, "".join(self.lines), self.log)
+
+    def close(self) -> None:
+        """Stop the launcher if it still runs (SIGINT: it stops its services) and drop the probe (idempotent)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        if self._probe is not None:
+            self._probe.close()
+            self._probe = None

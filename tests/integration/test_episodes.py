@@ -10,26 +10,23 @@ import re
 import subprocess
 import sys
 import threading
-import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 import rerun as rr
 import zenoh
 
-from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import parse_attachment
-from tests.integration.episode import (
-    EPISODE_TIMEOUT_S,
-    REPO,
-    Episode,
-    free_port,
-    rate_hz,
-    read_episode,
-    run_up,
-)
-from tests.paper import DEMO1_PLAN
+from services.kernel import messages as m
+from tests.integration.episode import REPO, Episode, LiveEpisode, rate_hz
+from tests.paper import DEMO1_PLAN, texts
+from tests.tiers import SHIPPED
+
+pytestmark = [pytest.mark.integration, SHIPPED]
+"""The demo1 fixture is per pytest process, and the determinism test reads it with the shipped soup_demo1:
+the whole module runs on the worker that holds the shipped episodes."""
 
 
 class Probe:
@@ -57,25 +54,21 @@ class Probe:
 
 @pytest.fixture(scope="module")
 def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
-    """Demo 1 run once with an independent subscriber watching the bus; shared by the tests below."""
+    """Demo 1 run once with an independent subscriber watching the bus; shared by the tests below.
+
+    The subscriber connects as soon as the launcher says the router is up, before the first service
+    starts; anything it hears must be in the log.
+    """
     log = tmp_path_factory.mktemp("demo1") / "L.mcap"
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    argv = [sys.executable, "-m", "services.cli", "up", str(REPO / "scenes/soup_demo1.json"), "--speed", "0",
-            "--log", str(log), "--listen", endpoint]
-    proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    probe = None
-    deadline = time.monotonic() + 60
-    while probe is None and time.monotonic() < deadline and proc.poll() is None:
-        try:
-            probe = Probe(endpoint)
-        except zenoh.ZError:
-            time.sleep(0.05)  # the router is not listening yet
-    out, _ = proc.communicate(timeout=EPISODE_TIMEOUT_S)
-    assert probe is not None, out
+    live = LiveEpisode("soup_demo1", log)
+    try:
+        live.wait_for(lambda: any(line.startswith("tamp up: router up") for line in live.lines), "the router")
+        probe = Probe(live.endpoint)
+        episode = live.finish()
+    finally:
+        live.close()
     probe.close()
-    pids = [int(pid) for name, pid in re.findall(r"tamp up: (\w+) up \(pid (\d+)\)", out) if name != "router"]
-    episode = read_episode(proc.returncode, out, log)
+    pids = [int(pid) for name, pid in re.findall(r"tamp up: (\w+) up \(pid (\d+)\)", episode.out) if name != "router"]
     return episode, probe, pids
 
 
@@ -84,7 +77,7 @@ def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     assert episode.code == 0, episode.out
     assert len(set(pids)) == 5, f"recorder, mocap, motion, bridge, planner as separate processes: {pids}"
     plans = episode.of(m.PLAN)
-    assert [p.steps for p in plans] == [DEMO1_PLAN]
+    assert [texts(p.steps) for p in plans] == [DEMO1_PLAN]
     final = episode.of(m.EPISODE_STATUS)[-1]
     assert final.state == "succeeded" and final.goal_holds
 
@@ -116,7 +109,7 @@ def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
     modes = {r.mode for r in episode.of(m.MOTION_REQUEST)}
     assert modes == {"simulate", "execute"}
     commands = [c for c in episode.of(m.ROBOT_COMMAND) if c.kind != "stop"]
-    assert [c.step for c in commands] == DEMO1_PLAN
+    assert texts(c.step for c in commands) == DEMO1_PLAN
     outcome = {f.command_id: f.status for f in episode.of(m.ROBOT_FEEDBACK) if f.status != "accepted"}
     assert all(outcome[c.command_id] == "succeeded" for c in commands)
     assert episode.of(m.SCENE) and episode.of(m.TASK)
@@ -154,7 +147,7 @@ def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_
                     children.update(row or [])
             if name.endswith("Transform3D:translation"):
                 translations += sum(len(r or []) for r in batch.column(name).to_pylist())
-    objects = {o["name"] for o in episode.of(m.SCENE)[0].scene["objects"]}
+    objects = {o.name for o in episode.of(m.SCENE)[0].scene.objects}
     assert {"stretch"} | objects <= children
     assert translations > 1000
 
@@ -167,7 +160,7 @@ def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
     assert "different 0" in proc.stdout + proc.stderr
 
 
-def test_two_runs_of_a_scene_give_identical_outputs(demo1, tmp_path) -> None:
+def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Callable[[str], Episode]) -> None:
     """Planner and motion outputs depend only on inputs and seeds (what --verify relies on).
 
     The same inputs must give the same outputs in both runs: every motion request asked in both
@@ -176,7 +169,7 @@ def test_two_runs_of_a_scene_give_identical_outputs(demo1, tmp_path) -> None:
     outputs have no twin to compare and are checked by --verify instead.
     """
     first, _, _ = demo1
-    second = run_up("soup_demo1", tmp_path / "again.mcap")
+    second = shipped_episode("soup_demo1")
     assert second.code == 0, second.out
 
     def replies(ep: Episode) -> dict[bytes, bytes]:
@@ -206,13 +199,14 @@ def _without_header(msg):
 
 
 @pytest.mark.parametrize(("scene", "tool", "steps"), [("soup_demo2", "ladle", 5), ("soup_demo3", "cup", 7)])
-def test_demos_2_and_3_reach_the_goal(tmp_path, scene: str, tool: str, steps: int) -> None:
-    episode = run_up(scene, tmp_path / "L.mcap")
+def test_demos_2_and_3_reach_the_goal(shipped_episode: Callable[[str], Episode], scene: str, tool: str,
+                                      steps: int) -> None:
+    episode = shipped_episode(scene)
     assert episode.code == 0, episode.out
     plan = episode.of(m.PLAN)[-1]
-    assert len(plan.steps) == steps and all(tool in s for s in plan.steps if s.split()[0] != "ungrip" or tool in s)
+    assert len(plan.steps) == steps and all(tool in s.objects for s in plan.steps)
     if scene == "soup_demo3":
         # nothing in the scene says the ladle is out of reach: the feasibility loop finds it
         first = plan.iterations[0]
-        assert not first.feasible and "ladle" in " ".join(first.plan)
-        assert first.constraint == ["man_disable", "idle", "ladle"]
+        assert not first.feasible and "ladle" in first.plan[0].objects
+        assert first.constraint == ["banned_reach", "ladle", "loc1"]  # the default mode's ban (paper's: planner tests)

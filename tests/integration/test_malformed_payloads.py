@@ -22,7 +22,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,14 +29,15 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
-from services.motion.simulate import initial_world
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
+from services.kernel.step import Step
 from services.recorder.logfile import read_messages
-from services.scene.load import load_scene, scene_to_dict
 from tests.fuzz.malformed import accepted_oddities, refused_payloads
-from tests.netutil import router_in_thread
+from tests.motion.worlds import initial_world
+from tests.netutil import holds_within, router_in_thread
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_SCENE = REPO / "scenes" / "soup_demo1.json"
@@ -58,17 +58,14 @@ SUBSCRIBED: dict[str, set[str]] = {
 }
 """What each service subscribes to (read from its service module), hence where it must count drops."""
 
+pytestmark = pytest.mark.integration
+
 BROKEN_ATTACHMENTS = (b"\xff\xfe not utf-8", b"fuzzer\x1f-1\x1f-5", None)
 """Attachments the recorder cannot use (undecodable, negative seq and stamp, none at all)."""
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
+    return holds_within(predicate, timeout_s, poll_s=0.05)
 
 
 @dataclass
@@ -195,7 +192,7 @@ def _system_on(endpoint: str, tmp_path: Path) -> Iterator[System]:
 
 def _world() -> m.MotionWorld:
     scene = load_scene(DEMO_SCENE)
-    return initial_world(scene_to_dict(scene), scene)
+    return initial_world(scene)
 
 
 def bad_motion_requests() -> dict[str, m.MotionRequest]:
@@ -205,15 +202,12 @@ def bad_motion_requests() -> dict[str, m.MotionRequest]:
     far = [m.ObjectState(name="ladle", pose=m.Pose(position=(1e300, 1e300, 1e300)))]
     worlds_and_steps = {
         "unknown_object": (world, "gofromto idle loc1 unicorn loc1", 0),
-        "unknown_step_kind": (world, "fly to the moon", 0),
-        "empty_step": (world, "", 0),
         "missing_location": (world, "gofromto idle loc1 ladle loc99", 0),
-        "scene_not_a_scene": (replace(world, scene={"name": 5}), "gofromto idle loc1 ladle loc1", 0),
         "object_at_1e300": (replace(world, objects=far), "gofromto idle loc1 ladle loc1", 0),
         "holding_a_ghost": (replace(world, held="ghost", held_loc=99), "ungrip ghost", 0),
         "negative_seed": (world, "gofromto idle loc1 ladle loc1", -1),
     }
-    return {f"bad/{name}": m.MotionRequest(request_id=f"bad/{name}", step=step, mode="simulate", seed=seed,
+    return {f"bad/{name}": m.MotionRequest(request_id=f"bad/{name}", step=Step.parse(step), mode="simulate", seed=seed,
                                            world=w)
             for name, (w, step, seed) in worlds_and_steps.items()}
 
@@ -292,7 +286,8 @@ def test_services_survive_and_count_malformed_payloads(system: System) -> None:
     for name, proc in system.procs.items():
         assert proc.poll() is None, f"{name} died\n{system.tails()}"
     assert not probe.bus.wait_for_services(set(SERVICES), 10.0), system.tails()
-    valid = m.MotionRequest(request_id="valid", step="gofromto idle loc1 ladle loc1", mode="simulate", seed=0,
+    valid = m.MotionRequest(request_id="valid", step=Step.parse("gofromto idle loc1 ladle loc1"),
+                              mode="simulate", seed=0,
                             world=_world())
     probe.bus.publish(m.MOTION_REQUEST, valid)
     assert wait_for(lambda: "valid" in probe.replies, REPLY_TIMEOUT_S), system.tails()

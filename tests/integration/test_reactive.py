@@ -1,23 +1,31 @@
 """Reactive replanning (paper III-B-4) with world changes injected into the simulation.
 
-`tamp up --event T:KIND:ARGS` changes the simulated world at sim time T; the executive must notice from
-what mocap shows (world events, world state), not from being told, and replan from the current state.
+`tamp up --event T:KIND:ARGS` changes the simulated world; the executive must notice from what mocap
+shows (world events, world state), not from being told, and replan from the current state.
+
+Each change is anchored on a step (``stepK+S``: S s of sim time after the robot began step K), not on
+the clock: how much sim time passes before the first step depends on how long planning takes on the wall
+clock, so a change meant for the middle of the first drive is ``step1+S``.
+Demo 1's first drive (gofromto idle loc1 ladle loc1) lasts 18.9 s of sim time.
 """
 
 from __future__ import annotations
 
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from tests.integration.episode import plan_causes, run_up
+
+pytestmark = pytest.mark.integration
 
 
 def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
-    # At 1.5x real time the drive to the ladle lasts 20 s of sim time (13 wall seconds) and starts once the
-    # first plan is made (1.5 x planning wall time, a few seconds); at sim 18 s it is under way unless
-    # planning took over 12 s. At --speed 0 the drive is over before anyone could react, and the change
-    # is caught before the next step instead (next test).
-    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "1.5", "--event", "18:move:ladle:1.25,3.1,0.6")
+    # The ladle moves 4 s into the drive. To stop the drive, the change must travel from the simulator
+    # through mocap (240 Hz frames) to the executive and back as a stop before the drive's other 14.9 s of
+    # sim time are over: a race with the wall clock. At --speed 0 the drive is over in a burst before
+    # mocap has caught up (the change is then caught before the grip: next test); at 1.5x real time the
+    # rest of the drive lasts at least 9.9 s of wall time however loaded the machine is.
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "1.5", "--event", "step1+4:move:ladle:1.25,3.1,0.6")
     assert episode.code == 0, episode.out
     causes = plan_causes(episode)
     assert len(causes) >= 2 and "moved ladle" in causes[1], causes
@@ -28,7 +36,7 @@ def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
 
 
 def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
-    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "10:move:ladle:1.25,3.1,0.6")
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "step1+10:move:ladle:1.25,3.1,0.6")
     assert episode.code == 0, episode.out
     assert any("ladle" in c and "moved" in c for c in plan_causes(episode)[1:]), plan_causes(episode)
     world_after = [w for w in episode.of(m.WORLD_STATE) if w.held == "ladle"]
@@ -41,13 +49,13 @@ def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
 
 
 def test_ladle_removed_before_it_is_gripped_switches_to_the_cup(tmp_path) -> None:
-    episode = run_up("soup_ladle_or_cup", tmp_path / "L.mcap", "--event", "10:remove:ladle")
+    episode = run_up("soup_ladle_or_cup", tmp_path / "L.mcap", "--event", "step1+2:remove:ladle")
     assert episode.code == 0, episode.out
     plans = episode.of(m.PLAN)
-    assert "ladle" in plans[0].steps[0]
+    assert "ladle" in plans[0].steps[0].objects
     assert "removed ladle" in plans[-1].cause
-    assert plans[-1].steps[0] == "gofromto idle loc1 cup loc1"
-    assert all("ladle" not in s for s in plans[-1].steps)
+    assert str(plans[-1].steps[0]) == "gofromto idle loc1 cup loc1"
+    assert all("ladle" not in s.objects for s in plans[-1].steps)
 
 
 def test_grip_that_fails_once_is_retried(tmp_path) -> None:
@@ -57,11 +65,11 @@ def test_grip_that_fails_once_is_retried(tmp_path) -> None:
     assert len(failed) == 1
     plans = episode.of(m.PLAN)
     assert "grip ladle loc1" in plans[1].cause and "failed" in plans[1].cause
-    assert plans[1].steps[0] == "grip ladle loc1", "replanned from the current state: already at the ladle"
+    assert str(plans[1].steps[0]) == "grip ladle loc1", "replanned from the current state: already at the ladle"
 
 
 def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
-    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "10:spill:pot")
+    episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "step1+10:spill:pot")
     assert episode.code == 1, episode.out
     final = episode.of(m.EPISODE_STATUS)[-1]
     assert final.state == "infeasible" and not final.goal_holds

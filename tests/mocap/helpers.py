@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.scene import Scene
 from services.mocap.frames import Frame
 from services.mocap.world_state import WorldStateEstimator
-from services.scene.model import Scene
 
 MS = 1_000_000
 

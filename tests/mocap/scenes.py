@@ -10,7 +10,7 @@ from typing import Any
 
 import msgspec
 
-from services.scene.model import Scene
+from services.kernel.scene import Scene
 
 POT_XY = (1.0, 0.5)
 TABLE_Z = 0.75

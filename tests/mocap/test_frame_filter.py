@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from services.bus import messages as m
 from services.bus.viz import decode_transforms
+from services.kernel import messages as m
 from services.mocap import frame_filter as ff
 from services.mocap.frames import Frame
 from services.mocap.pipeline import MocapPipeline

@@ -7,7 +7,7 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from services.mocap.frame_filter import DropCounts
 from services.mocap.frames import ContentsObservation, Frame
 from services.mocap.log_source import MALFORMED_LOG_MESSAGE, LogSourceError, read_log

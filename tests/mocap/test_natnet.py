@@ -11,7 +11,7 @@ import time
 import natnet
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from services.mocap import natnet_protocol as proto
 from services.mocap.frame_filter import TRUNCATED_PACKET
 from services.mocap.natnet_emulator import (
@@ -34,6 +34,7 @@ from services.mocap.natnet_source import (
 from services.mocap.pipeline import MocapPipeline
 from tests.fakebus import FakeBus
 from tests.mocap.scenes import demo2
+from tests.netutil import holds_within
 
 TIMEOUT_S = 30.0  # generous: a loaded 2-core CI machine; passing tests never wait it out
 YAW = math.radians(30)
@@ -49,12 +50,7 @@ SCRIPT = ScriptFile(frames=[
 
 def wait_until(predicate, timeout_s: float = TIMEOUT_S) -> bool:
     """Poll ``predicate`` until true or timeout (events come from sockets, not from us)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.01)
-    return predicate()
+    return holds_within(predicate, timeout_s, poll_s=0.01)
 
 
 def emulator(version=(4, 1), rate_hz=240.0, **kw) -> NatNetEmulator:
@@ -249,7 +245,7 @@ def test_decoder_does_not_believe_misread_suffix_flags(version):
 def test_y_up_stream_is_published_z_up():
     from natnet.packet_buffer import PacketBuffer
 
-    from services.mocap.geometry import rotation_matrix
+    from services.kernel.pose import rotation_matrix
     from services.mocap.natnet_source import NatNetDecoder
 
     # in Motive's Y-up frame: 2 m along x, 0.75 m up, 1 m toward the viewer (+z); yawed 30 deg about up (+y)

@@ -15,15 +15,17 @@ import time
 import msgspec
 import pytest
 
-from services.bus import messages as m
 from services.bus.clock import ManualClock
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
+from services.kernel import messages as m
 from services.mocap.natnet_emulator import EmulatorOptions, NatNetEmulator, script_from_struct
 from services.mocap.sim_source import NS_PER_S
 from tests.mocap.scenes import LADLE_IN_POT, demo2
 from tests.mocap.test_natnet import SCRIPT
 from tests.netutil import router_in_thread, stop_process
+
+pytestmark = pytest.mark.integration
 
 TIMEOUT_S = 20.0
 

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.pose import quat_from_yaw, yaw_of
 from services.mocap.frame_filter import TIME_BACKWARDS
-from services.mocap.geometry import quat_from_yaw, yaw_of
 from services.mocap.sim_source import NS_PER_S, SimMocap, SimMocapOptions
 
 TRUTH_PERIOD_NS = NS_PER_S // 50

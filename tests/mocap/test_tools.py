@@ -9,8 +9,8 @@ import threading
 import natnet
 import pytest
 
-from services.bus import messages as m
 from services.bus.viz import decode_transforms
+from services.kernel import messages as m
 from services.mocap.log_source import read_log
 from services.mocap.natnet_emulator import script_from_frames
 from services.mocap.pipeline import MocapPipeline
@@ -23,6 +23,7 @@ from tests.mocap.test_log_source import mocap_frame, write_log
 from tests.mocap.test_natnet import free_udp_port, wait_until
 
 
+@pytest.mark.integration
 def test_emulator_command_serves_a_pose_file(tmp_path):
     poses = tmp_path / "poses.json"
     poses.write_text('{"frames": [{"t_s": 0, "bodies": {"ladle": {"position": [1.5, 2.5, 0.5]}}}]}')

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.pose import quat_from_yaw
 from services.mocap.frames import ContentsObservation
-from services.mocap.geometry import quat_from_yaw
 from services.mocap.world_state import NS_PER_S, Thresholds
 from tests.mocap.helpers import MS, estimator, robot_state, run_frames, scene_frame
 from tests.mocap.scenes import LADLE_IN_POT, POT_XY, TABLE_Z, demo1, demo2
@@ -101,6 +101,19 @@ def test_held_gives_gripped_and_carrying_and_tip_robot_at():
     assert not any(e.kind == "moved" for e in update.events)  # the robot moved it: no surprise
     update = est.on_robot_state(robot_state(12 * MS))
     assert "gripped(ladle)" not in update.state.facts and "is_robot_carrying" not in update.state.facts
+
+
+def test_a_mocap_started_mid_episode_publishes_nothing_before_its_first_frame():
+    """Restarted while the robot holds the ladle, mocap hears the robot state first: publishing then would put
+    the ladle back where the scene file has it (the executive replanned from that, issue 21). The first frame
+    publishes, with the ladle where it is."""
+    scene = demo1()
+    est = estimator(scene)
+    early = est.on_robot_state(robot_state(4 * MS, held="ladle", held_loc=1))
+    assert early.state is None and early.events == []
+    update = est.on_frame(scene_frame(scene, 8 * MS, moved={"ladle": LADLE_IN_POT}))
+    assert update.state is not None and update.state.held == "ladle"
+    assert next(o.pose.position for o in update.state.objects if o.name == "ladle") == pytest.approx(LADLE_IN_POT)
 
 
 def test_gripper_point_gives_robot_at_manipulation_location():
@@ -201,7 +214,7 @@ def test_removed_from_truth_drops_object_and_its_facts():
 def test_shipped_demo2_scene_file_gives_ladle_liquid():
     from pathlib import Path
 
-    from services.scene.load import load_scene
+    from services.kernel.scene_loader import load_scene
 
     scene = load_scene(Path(__file__).parents[2] / "scenes" / "soup_demo2.json")
     facts = estimator(scene).on_frame(scene_frame(scene, 0)).state.facts
@@ -210,11 +223,11 @@ def test_shipped_demo2_scene_file_gives_ladle_liquid():
 
 
 def test_robot_at_with_the_stretch_gripper_model():
+    from services.kernel.stretch import gripper_position
     from services.mocap.world_state import WorldStateEstimator
-    from services.motion.stretch import gripper_position
 
     scene = demo1()
-    est = WorldStateEstimator(scene)  # the default gripper: services.motion.stretch
+    est = WorldStateEstimator(scene)  # the default gripper: services.kernel.stretch
     state = robot_state(0)
     state.base = m.BaseState(x=0.3, y=0.9, theta=0.4)
     state.arm = m.ArmState(lift_m=0.8, extension_m=0.2)
@@ -258,8 +271,8 @@ def test_a_still_world_reuses_its_facts_and_a_change_is_seen_on_its_frame(monkey
     scene = demo1()
     est = estimator(scene)
     calls = []
-    real = world_state.f.inside_pairs
-    monkeypatch.setattr(world_state.f, "inside_pairs", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    real = world_state.c.inside_pairs
+    monkeypatch.setattr(world_state.c, "inside_pairs", lambda *a, **kw: calls.append(1) or real(*a, **kw))
     run_frames(est, scene, 0, 240)
     assert len(calls) <= 1, "a second of still frames recomputed the geometry"
     dipped = est.on_frame(scene_frame(scene, NS_PER_S, 240, moved={"ladle": LADLE_IN_POT}))

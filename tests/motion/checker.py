@@ -15,13 +15,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import msgspec
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from services.bus import messages as m
-from services.motion import stretch as st
-from services.scene.model import Scene
+from services.kernel import messages as m
+from services.kernel import stretch as st
+from services.kernel.scene import Scene
 
 STEP_M = 0.005
 WALL_M = 0.01
@@ -142,10 +141,10 @@ def check_reply(reply: m.MotionReply) -> list[str]:
     """Problems with a feasible reply's trajectory (empty list: collision-free and within limits)."""
     req = reply.request
     assert req is not None and reply.feasible
-    scene = msgspec.convert(req.world.scene, Scene)
+    scene = req.world.scene
     world = req.world
     traj = reply.trajectory
-    kind, args = req.step.split()[0], req.step.split()[1:]
+    kind, *args = str(req.step).split()  # this checker reads the step text on its own
     problems = []
     for z, d in [*traj.pre_arm, *traj.arm]:
         if not (

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from services.bus.messages import BaseState
-from services.motion import stretch as st
+from services.kernel import stretch as st
+from services.kernel.messages import BaseState
 from services.motion.arm import ARM_CLEARANCE_M, Carried, aim, arm_waypoints
 from services.motion.world_model import derive_world
 from tests.motion.worlds import box, world

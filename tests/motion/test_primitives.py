@@ -9,15 +9,16 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from services.bus import messages as m
-from services.motion import stretch as st
+from services.kernel import messages as m
+from services.kernel import stretch as st
+from services.kernel.errors import StepError
+from services.kernel.scene_loader import load_scene, scene_from_dict
+from services.kernel.step import Step
+from services.motion.motion_planner import plan_motion
 from services.motion.plot import plot_plan
-from services.motion.primitives import plan_motion
-from services.motion.simulate import apply_motion, initial_world
 from services.motion.world_model import clear_cache
-from services.scene.load import load_scene, scene_from_dict, scene_to_dict
 from tests.motion.checker import check_reply
-from tests.motion.worlds import box, ladle, request, world
+from tests.motion.worlds import after, box, initial_world, ladle, request, world
 from tests.paper import DEMO1_PLAN
 
 DEMO1 = Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json"
@@ -32,12 +33,12 @@ def _pose_of(w: m.MotionWorld, name: str, scene) -> tuple[np.ndarray, np.ndarray
 
 
 def run_plan(scene, steps, seed=0):
-    w = initial_world(scene_to_dict(scene), scene)
+    w = initial_world(scene)
     worlds, replies = [w], []
     for i, step in enumerate(steps):
         reply = plan_motion(request(step, w, seed=seed + i))
         replies.append(reply)
-        w = apply_motion(w, reply)
+        w = after(w, reply)
         worlds.append(w)
     return worlds, replies
 
@@ -107,7 +108,7 @@ def test_same_seed_same_reply_and_cache_does_not_change_it():
     cold = plan_motion(req)
     warm = plan_motion(req)
     assert cold.feasible, cold.reason
-    assert msgspec.json.encode(cold) == msgspec.json.encode(warm)
+    assert m.encode(cold) == m.encode(warm)
     others = {
         msgspec.json.encode(plan_motion(request(req.step, req.world, seed=s)).samples) for s in range(8)
     }
@@ -143,23 +144,21 @@ def test_do_and_cease_need_the_tip_at_the_other_object():
 
 
 MALFORMED = [
-    ("", "bad_step"),
-    ("fly ladle", "bad_step"),
-    ("grip", "bad_step"),
-    ("grip ladle", "bad_step"),
-    ("grip ladle spot1", "bad_step"),
     ("grip spoon loc1", "unknown_object"),
     ("grip ladle loc9", "unknown_object"),
     ("move ladle loc1 pot loc1", "bad_step"),
     ("ungrip ladle", "bad_step"),
-    ("do_liquid ladle loc1", "bad_step"),
     ("gofromto idle loc1 nothing loc1", "unknown_object"),
-    ("cease_ ladle loc1 pot loc1", "bad_step"),
 ]
+"""Steps that parse but name what is not there, or what the robot cannot do from its state."""
+
+NOT_STEPS = ["", "fly ladle", "grip", "grip ladle", "grip ladle spot1", "do_liquid ladle loc1",
+             "cease_ ladle loc1 pot loc1", "grip Ladle loc1"]
+"""Texts that are no step: refused where they are parsed (decoding a request drops them, counted)."""
 
 
 @pytest.mark.parametrize(("step", "stage"), MALFORMED)
-def test_malformed_steps_are_infeasible_not_exceptions(step, stage):
+def test_steps_the_world_cannot_do_are_infeasible_not_exceptions(step, stage):
     objects = [
         box("pot", 2.0, 2.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid"}]),
         ladle(1.0, 1.0, 0.0),
@@ -169,11 +168,30 @@ def test_malformed_steps_are_infeasible_not_exceptions(step, stage):
     assert reply.reason and reply.request is not None
 
 
-def test_invalid_scene_in_the_request_is_infeasible():
-    w = world([])
-    w.scene = {"name": "x", "robot": {}}  # missing fields
+@pytest.mark.parametrize("text", NOT_STEPS)
+def test_texts_that_are_no_step_are_refused_at_parse_and_at_decode(text):
+    with pytest.raises(StepError):
+        Step.parse(text)
+    payload = m.encode(request("ungrip ladle", world([]))).replace(b'"step":"ungrip ladle"',
+                                                                   b'"step":' + msgspec.json.encode(text))
+    with pytest.raises(msgspec.ValidationError, match=r"\$\.step"):
+        m.decode(payload, m.MotionRequest)
+
+
+def test_a_scene_a_file_could_not_hold_is_infeasible_with_the_field():
+    """The request's scene is typed on decode but checked like a scene file: a negative size is named."""
+    w = world([box("table", 2.0, 2.0, (-0.5, 0.5, 0.6))])
     reply = plan_motion(request("ungrip ladle", w))
-    assert not reply.feasible and reply.stage == "bad_step" and "scene" in reply.reason
+    assert not reply.feasible and reply.stage == "bad_step", reply
+    assert reply.reason.startswith("world.scene: $.objects[0].properties.length"), reply.reason
+
+
+def test_a_request_whose_scene_is_not_a_scene_is_refused_at_decode():
+    payload = m.encode(request("ungrip ladle", world([])))
+    broken = payload.replace(b'"robot":{"pose"', b'"robot":{"posture"', 1)
+    assert broken != payload
+    with pytest.raises(msgspec.ValidationError, match="world.scene.robot"):
+        m.decode(broken, m.MotionRequest)
 
 
 def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatch):
@@ -186,10 +204,10 @@ def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatc
     ]
     w = world(objects, robot=(0.5, 1.0, 0.0))
     careless = None
-    import services.motion.primitives as primitives
+    import services.motion.navigation as navigation
 
     with monkeypatch.context() as patch:
-        patch.setattr(primitives, "drive_hit", lambda *a, **k: None)
+        patch.setattr(navigation, "drive_hit", lambda *a, **k: None)
         for seed in range(6):
             reply = plan_motion(request("gofromto idle loc1 cup loc1", w, seed=seed))
             if reply.feasible and any("driving" in p for p in check_reply(reply)):
@@ -237,9 +255,9 @@ def test_grip_lifts_a_tool_out_of_a_container_it_leans_on(monkeypatch):
     assert check_reply(reply) == []
     z_r = reply.trajectory.arm[-1][0]
     assert z_r + st.GRIPPER_Z_OFFSET_M - 0.03 >= 0.15  # the ladle's bottom clears the rim before retracting
-    import services.motion.primitives as primitives
+    from services.motion.snapshot import Snapshot
 
-    monkeypatch.setattr(primitives._Step, "container_at", lambda self, point, ignore: None)
+    monkeypatch.setattr(Snapshot, "container_at", lambda self, point, ignore: None)
     stuck = plan_motion(request("grip ladle loc2", w))
     assert not stuck.feasible and stuck.object == "pot"  # checked whole, it could never leave the wall
 
@@ -265,11 +283,11 @@ def test_a_rare_but_existing_pose_is_not_lost_to_one_unlucky_batch_of_samples():
     data = msgspec.json.decode(DEMO1.read_bytes())
     next(o for o in data["objects"] if o["name"] == "ladle")["pose"]["position"][0] = 1.25
     scene = scene_from_dict(data, source="demo 1, ladle at x=1.25")
-    w = initial_world(scene_to_dict(scene), scene)
+    w = initial_world(scene)
     for step in ("gofromto idle loc1 ladle loc1", "grip ladle loc1"):
         reply = plan_motion(request(step, w))
         assert reply.feasible, reply.reason
-        w = apply_motion(w, reply)
+        w = after(w, reply)
     for seed in (24, 26):
         reply = plan_motion(request("move ladle loc1 pot loc1", w, seed=seed))
         assert reply.feasible, reply.reason

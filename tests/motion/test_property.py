@@ -11,11 +11,11 @@ import shapely
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as hs
 
-from services.bus import messages as m
-from services.motion.primitives import plan_motion
-from services.motion.simulate import apply_motion
+from services.kernel import messages as m
+from services.motion.motion_planner import plan_motion
 from tests.motion.checker import check_reply
-from tests.motion.worlds import box, ladle, request, world
+from tests.motion.worlds import after, box, ladle, request, world
+from tests.tiers import examples
 
 
 @hs.composite
@@ -70,7 +70,7 @@ def worlds(draw):
     return objects
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(objects=worlds(), seed=hs.integers(0, 2**16))
 def test_feasible_trajectories_are_collision_free_and_within_limits(objects, seed):
     w: m.MotionWorld = world(objects, robot=(0.5, 0.5, 0.0))
@@ -82,4 +82,4 @@ def test_feasible_trajectories_are_collision_free_and_within_limits(objects, see
             assert reply.stage in {"base_pose", "arm_collision", "joint_limit", "not_at_target"}, reply.reason
             break
         assert check_reply(reply) == [], (step, reply.trajectory)
-        w = apply_motion(w, reply)
+        w = after(w, reply)

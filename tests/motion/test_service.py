@@ -9,13 +9,15 @@ import threading
 
 import pytest
 
-from services.bus import messages as m
 from services.bus.clock import ManualClock
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
-from services.motion.primitives import plan_motion
+from services.kernel import messages as m
+from services.motion.motion_planner import plan_motion
 from tests.motion.worlds import box, request, world
 from tests.netutil import router_in_thread, stop_process
+
+pytestmark = pytest.mark.integration
 
 TIMEOUT_S = 20.0
 
@@ -49,7 +51,7 @@ def test_motion_process_answers_requests_in_order(router):
     ]
     good = request("gofromto idle loc1 cup loc1", world(objects), seed=3)
     good.request_id = "a"
-    bad = request("fly cup", world(objects))
+    bad = request("ungrip cup", world(objects))  # nothing is held
     bad.request_id = "b"
     try:
         bus.subscribe(m.MOTION_REPLY, on_reply)

@@ -11,8 +11,8 @@ import pytest
 import stretch_urdf
 from scipy.spatial.transform import Rotation
 
-from services.bus.messages import BaseState
-from services.motion import stretch as st
+from services.kernel import stretch as st
+from services.kernel.messages import BaseState
 
 URDF = Path(stretch_urdf.__file__).parent / "RE1V0" / "stretch_description_RE1V0_tool_stretch_gripper.urdf"
 ARM_JOINTS = ("joint_arm_l0", "joint_arm_l1", "joint_arm_l2", "joint_arm_l3")

@@ -6,8 +6,10 @@ from typing import Any
 
 import msgspec
 
-from services.bus import messages as m
-from services.scene.model import Scene
+from services.kernel import messages as m
+from services.kernel.scene import Scene
+from services.kernel.step import Step
+from services.planner.sim_state import SimState
 
 IDENTITY = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
 
@@ -93,7 +95,7 @@ def world(
     **kw,
 ) -> m.MotionWorld:
     return m.MotionWorld(
-        scene=scene_dict(objects, robot=robot, **kw),
+        scene=scene(objects, **kw),  # the scene's start pose: motion plans from world.robot
         robot=m.BaseState(*robot),
         arm=m.ArmState(lift_m=lift_m, extension_m=extension_m, gripper_m=0.1),
         objects=poses or [],
@@ -102,5 +104,21 @@ def world(
     )
 
 
-def request(step: str, w: m.MotionWorld, seed: int = 0) -> m.MotionRequest:
-    return m.MotionRequest(request_id="t", step=step, mode="simulate", seed=seed, world=w)
+def request(step: str | Step, w: m.MotionWorld, seed: int = 0) -> m.MotionRequest:
+    """A simulate-mode request for ``step`` (its text is parsed, as decoding a request does)."""
+    typed = step if isinstance(step, Step) else Step.parse(step)
+    return m.MotionRequest(request_id="t", step=typed, mode="simulate", seed=seed, world=w)
+
+
+def initial_world(scene: Scene) -> m.MotionWorld:
+    """The snapshot at the start of an episode: the scene's robot and object poses, arm tucked."""
+    return SimState.initial(scene).to_motion_world(scene)
+
+
+def after(w: m.MotionWorld, reply: m.MotionReply) -> m.MotionWorld:
+    """The snapshot after a step, as the feasibility loop carries it (unchanged if infeasible)."""
+    if not reply.feasible:
+        return w
+    sim = SimState.from_world(w)
+    sim.apply(reply.step, reply)
+    return sim.to_motion_world(w.scene)

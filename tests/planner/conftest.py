@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from services.scene.load import load_scene, scene_from_dict
-from services.scene.model import Scene
+from services.kernel.scene import Scene
+from services.kernel.scene_loader import load_scene, scene_from_dict
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = ROOT / "scenes"

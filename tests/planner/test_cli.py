@@ -7,6 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.integration
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -71,10 +75,21 @@ def test_missing_file_exit_2() -> None:
 
 def test_motion_checked_json_and_plot(tmp_path: Path) -> None:
     png = tmp_path / "plan.png"
-    proc = tamp(str(ROOT / "scenes" / "soup_demo3.json"), "--json", "--plot", str(png))
+    proc = tamp(str(ROOT / "scenes" / "soup_demo3.json"), "--json", "--plot", str(png), "--mode", "paper")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
     assert doc["motion_checked"] and doc["plan"][0] == "gofromto idle loc1 cup loc1"
     assert doc["constraints"] == [["man_disable", "idle", "ladle"]]
     assert len(doc["motions"]) == 7 and doc["motions"][0]["base"], "every step has its motion"
     assert png.read_bytes().startswith(b"\x89PNG")
+
+
+def test_default_mode_bans_the_failed_action_kind() -> None:
+    """Demo 3 in the default (action) mode: the ladle's point is out of reach from anywhere, so every
+    gofromto to it is banned - and nothing else (the paper's pair would also forbid moves to it)."""
+    proc = tamp(str(ROOT / "scenes" / "soup_demo3.json"), "--json")
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert doc["plan"][0] == "gofromto idle loc1 cup loc1" and len(doc["plan"]) == 7
+    assert doc["constraints"] == [["banned_reach", "ladle", "loc1"]]
+    assert doc["iterations"][0]["plan"][0] == "gofromto idle loc1 ladle loc1"

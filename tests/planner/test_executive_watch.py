@@ -6,21 +6,20 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 
-import pytest
-
-from services.bus import messages as m
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
+from services.kernel.step import Step
 from services.planner.executive import EpisodeEnd, Executive, Replan, Timeouts
-from services.scene.load import load_scene
 from tests.fakebus import FakeBus
 
 SCENE = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
-STEP = "move idle ladle loc1"
+STEP = Step.parse("move ladle loc1 pot loc1")
 
 
 def executive(services_s: float = 5.0) -> tuple[Executive, FakeBus]:
     bus = FakeBus("planner")
     ex = Executive(bus, SCENE, timeouts=Timeouts(services_s=services_s, step_s=10.0))
-    ex.plan = [STEP]
+    ex.watch.plan = [STEP]
     ex.inputs.on_liveliness("bridge", True)
     ex.inputs.on_liveliness("motion", True)
     return ex, bus
@@ -35,8 +34,8 @@ def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
         threading.Timer(0.2, ex.inputs.on_liveliness, args=("bridge", True)).start()
 
     threading.Timer(0.1, restart).start()
-    with pytest.raises(Replan, match="bridge lost during 'move idle ladle loc1'"):
-        ex._await_feedback("c1", 0, STEP, losses)
+    ended = ex.await_command("c1", 0, STEP, losses)
+    assert isinstance(ended, Replan) and "bridge lost during 'move ladle loc1 pot loc1'" in ended.cause
     assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"], "stopped once the bridge is back"
 
 
@@ -55,8 +54,8 @@ def test_motion_lost_during_a_step_stops_the_robot_at_once_and_replans_when_it_i
 
     threading.Timer(0.1, kill_motion).start()
     threading.Timer(0.5, restart_motion).start()
-    with pytest.raises(Replan, match="motion lost during"):
-        ex._await_feedback("c1", 0, STEP, losses)
+    ended = ex.await_command("c1", 0, STEP, losses)
+    assert isinstance(ended, Replan) and "motion lost during" in ended.cause
     assert stops_while_gone == [1], "the robot was stopped while motion was gone"
 
 
@@ -64,9 +63,8 @@ def test_a_bridge_that_does_not_come_back_ends_the_episode() -> None:
     ex, bus = executive(services_s=0.3)
     losses = ex.inputs.loss_counts()
     threading.Timer(0.1, ex.inputs.on_liveliness, args=("bridge", False)).start()
-    with pytest.raises(EpisodeEnd, match="went away during") as ended:
-        ex._await_feedback("c1", 0, STEP, losses)
-    assert ended.value.state == "failed"
+    ended = ex.await_command("c1", 0, STEP, losses)
+    assert isinstance(ended, EpisodeEnd) and ended.state == "failed" and "went away during" in ended.reason
 
 
 def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
@@ -74,7 +72,7 @@ def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
     fb = m.RobotFeedback(command_id="c1", status="succeeded")
     fb.header = m.Header(sender="bridge", seq=3, stamp_ns=42)
     threading.Timer(0.1, ex.inputs.on_feedback, args=(fb,)).start()
-    assert ex._await_feedback("c1", 0, STEP, ex.inputs.loss_counts()) == 42
+    assert ex.await_command("c1", 0, STEP, ex.inputs.loss_counts()) == 42
     assert bus.of(m.ROBOT_COMMAND) == []
 
 
@@ -91,9 +89,9 @@ def world_with_ladle_at(z: float, held: str | None) -> m.WorldState:
 def test_the_tool_the_plan_releases_may_fall_but_a_tool_moved_by_someone_else_replans() -> None:
     """A plan made with the ladle already in hand (after a restart) has no grip step, only its ungrip."""
     ex, _ = executive()
-    ex.plan = ["move ladle loc1 bowl loc1", "ungrip ladle"]
-    ex._planned_at = {o.name: o.pose.position for o in world_with_ladle_at(1.0, "ladle").objects}
+    ex.watch.plan = [Step.parse("move ladle loc1 bowl loc1"), Step.parse("ungrip ladle")]
+    ex.watch.planned_at = {o.name: o.pose.position for o in world_with_ladle_at(1.0, "ladle").objects}
     ex.inputs.on_world_state(world_with_ladle_at(0.6, None))  # released: it dropped 0.4 m
-    ex._check_events(1, during=True)
-    with pytest.raises(Replan, match="moved ladle 0.400 m"):
-        ex._check_events(0, during=True)  # before its ungrip, nobody of ours let go of it
+    assert ex.world_change(1, during=True) == ""
+    # before its ungrip, nobody of ours let go of it
+    assert ex.world_change(0, during=True) == "world changed: moved ladle 0.400 m"

@@ -5,16 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.bus.messages import ArmState, BaseState, MotionReply, MotionWorld
+from services.kernel.messages import ArmState, BaseState, MotionReply, MotionWorld
+from services.kernel.step import Step
 from services.planner.feasibility import failing_pair, plan_feasible
 from services.planner.sim_state import SimState
+from tests.paper import texts
 
 
 def reply(
-    step: str, ok: bool, stage: str = "base_pose", end: BaseState | None = None, arm: ArmState | None = None
+    step: Step, ok: bool, stage: str = "base_pose", end: BaseState | None = None, arm: ArmState | None = None
 ) -> MotionReply:
     return MotionReply(
-        request_id=step,
+        request_id=str(step),
         step=step,
         feasible=ok,
         stage="" if ok else stage,
@@ -25,12 +27,12 @@ def reply(
 
 
 def fails_on(predicate):
-    """A checker that rejects steps for which predicate(step, world) is true; records its calls."""
-    calls: list[tuple[str, MotionWorld, int]] = []
+    """A checker that rejects steps for which predicate(step text, world) is true; records its calls."""
+    calls: list[tuple[Step, MotionWorld, int]] = []
 
-    def check(step: str, world: MotionWorld, seed: int) -> MotionReply:
+    def check(step: Step, world: MotionWorld, seed: int) -> MotionReply:
         calls.append((step, world, seed))
-        return reply(step, not predicate(step, world))
+        return reply(step, not predicate(str(step), world))
 
     check.calls = calls  # type: ignore[attr-defined]
     return check
@@ -51,9 +53,9 @@ def test_paper_mode_demo3_ladle_unreachable_uses_cup(scene) -> None:
     check = fails_on(lambda step, w: "ladle" in step)
     result = plan_feasible(s, check, mode="paper")
     assert result.status == "solved"
-    assert result.plan[0] == "gofromto idle loc1 cup loc1" and "ungrip cup" == result.plan[-1]
+    assert str(result.plan[0]) == "gofromto idle loc1 cup loc1" and "ungrip cup" == str(result.plan[-1])
     first = result.iterations[0]
-    assert not first.feasible and first.failed_step == 0 and first.plan[0] == "gofromto idle loc1 ladle loc1"
+    assert not first.feasible and first.failed_step == 0 and str(first.plan[0]) == "gofromto idle loc1 ladle loc1"
     assert first.constraint == ["man_disable", "idle", "ladle"]
     assert "base_pose" in first.reason
     assert result.constraints == [["man_disable", "idle", "ladle"]]
@@ -85,8 +87,8 @@ def test_state_aware_finds_detour_where_paper_gives_up(scene) -> None:
     assert paper.status == "infeasible", "the paper's global man_disable(idle, ladle) bans the only tool"
     assert aware.status == "solved"
     assert aware.cost == 8 == len(aware.plan)
-    assert aware.plan[0].startswith("gofromto idle loc1 ") and aware.plan[1].endswith(" ladle loc1")
-    assert all(not _from_idle_to_ladle(step, None) for step in aware.plan)  # type: ignore[arg-type]
+    assert str(aware.plan[0]).startswith("gofromto idle loc1 ") and str(aware.plan[1]).endswith(" ladle loc1")
+    assert all(not _from_idle_to_ladle(str(step), None) for step in aware.plan)  # type: ignore[arg-type]
     blocked = [it.constraint for it in aware.iterations if it.constraint]
     assert all(c[0] == "blocked" and "at(idle,loc1)" in c for c in blocked)
 
@@ -94,8 +96,8 @@ def test_state_aware_finds_detour_where_paper_gives_up(scene) -> None:
 def test_state_aware_reuses_checked_prefixes(scene) -> None:
     check = fails_on(lambda step, w: step == "move ladle loc1 pot loc1")
     result = plan_feasible(scene("soup_demo1"), check, mode="state_aware")
-    assert result.status == "solved" and "move ladle loc1 pot loc1" not in result.plan
-    checked = [c[0] for c in check.calls]  # type: ignore[attr-defined]
+    assert result.status == "solved" and "move ladle loc1 pot loc1" not in texts(result.plan)
+    checked = [str(c[0]) for c in check.calls]  # type: ignore[attr-defined]
     assert checked.count("gofromto idle loc1 ladle loc1") == 1, "a prefix is checked once"
 
 
@@ -135,13 +137,13 @@ def test_world_carried_forward(scene) -> None:
 def test_released_object_stays(scene) -> None:
     s = scene("soup_demo1")
     sim = SimState.initial(s)
-    plan = [
+    plan = [Step.parse(text) for text in (
         "gofromto idle loc1 ladle loc1",
         "grip ladle loc1",
         "move ladle loc1 bowl loc1",
         "ungrip ladle",
         "gofromto ladle loc1 pot loc1",
-    ]
+    )]
     ends = [
         BaseState(1, 2.5, 0),
         BaseState(1, 2.5, 0),
@@ -175,14 +177,14 @@ def test_seeds_per_step_are_deterministic(scene) -> None:
     ],
 )
 def test_failing_pair_rule(scene, step, pair) -> None:
-    assert failing_pair(step, SimState.initial(scene("soup_demo1"))) == pair
+    assert failing_pair(Step.parse(step), SimState.initial(scene("soup_demo1"))) == pair
 
 
 def test_ungrip_failure_disables_where_it_was_brought(scene) -> None:
     sim = SimState.initial(scene("soup_demo1"))
     for step in ["gofromto idle loc1 ladle loc1", "grip ladle loc1", "move ladle loc1 bowl loc1"]:
-        sim.apply(step)
-    assert failing_pair("ungrip ladle", sim) == ("ladle", "bowl")
+        sim.apply(Step.parse(step))
+    assert failing_pair(Step.parse("ungrip ladle"), sim) == ("ladle", "bowl")
 
 
 def test_symbolic_only_without_checker(scene) -> None:
@@ -191,13 +193,13 @@ def test_symbolic_only_without_checker(scene) -> None:
 
 
 def test_replanning_checks_from_the_live_world(scene) -> None:
-    from services.bus.messages import ObjectState, Pose
+    from services.kernel.messages import ObjectState, Pose
 
     s = scene("soup_demo1")
     state = SimState.initial(s).symbolic
     state.held, state.held_loc, state.at = "ladle", "loc1", ("ladle", "loc1")
     live = MotionWorld(
-        scene={},
+        scene=s,
         robot=BaseState(2.0, 2.0, 1.0),
         arm=ArmState(0.8, 0.2),
         objects=[ObjectState(name="ladle", pose=Pose(position=(2.1, 2.2, 0.8)))],
@@ -211,6 +213,6 @@ def test_replanning_checks_from_the_live_world(scene) -> None:
         return reply(step, True)
 
     result = plan_feasible(s, check, state=state, start=live)
-    assert result.status == "solved" and result.plan[0] == "move ladle loc1 pot loc1"
+    assert result.status == "solved" and str(result.plan[0]) == "move ladle loc1 pot loc1"
     assert seen[0].robot == live.robot and seen[0].held == "ladle"
     assert next(o for o in seen[0].objects if o.name == "ladle").pose.position == (2.1, 2.2, 0.8)

@@ -11,10 +11,10 @@ import pddl
 import pytest
 
 from services.planner.pddl import domain_pddl, problem_facts, problem_pddl
-from services.planner.planner import plan_from_state
 from services.planner.solver import solve
+from services.planner.symbolic_planner import plan_from_state
 from services.planner.symbolic_state import SymbolicState, goal_holds, initial_state
-from tests.paper import DEMO1_PLAN
+from tests.paper import DEMO1_PLAN, texts
 
 ALL = [
     "soup_demo1",
@@ -57,13 +57,13 @@ def test_pddl_parsed_by_unified_planning(scene, tmp_path) -> None:
 def test_demo1_exact_paper_plan(scene) -> None:
     result = plan_from_state(scene("soup_demo1"))
     assert result.status == "solved"
-    assert result.plan == DEMO1_PLAN
+    assert texts(result.plan) == DEMO1_PLAN
     assert result.cost == 7
 
 
 def test_demo2_ladle_already_full(scene) -> None:
     result = plan_from_state(scene("soup_demo2"))
-    assert result.plan == [
+    assert texts(result.plan) == [
         "gofromto idle loc1 ladle loc1",
         "grip ladle loc1",
         "move ladle loc1 bowl loc1",
@@ -75,10 +75,10 @@ def test_demo2_ladle_already_full(scene) -> None:
 def test_demo3_ladle_first_then_cup_under_constraint(scene) -> None:
     s = scene("soup_demo3")
     first = plan_from_state(s)
-    assert first.plan[0] == "gofromto idle loc1 ladle loc1", "symbolically the ladle is as good as the cup"
+    assert str(first.plan[0]) == "gofromto idle loc1 ladle loc1", "symbolically the ladle is as good as the cup"
     result = plan_from_state(s, disabled=[("idle", "ladle")])
     assert result.status == "solved" and result.cost == 7
-    assert result.plan == [step.replace("ladle", "cup") for step in DEMO1_PLAN]
+    assert texts(result.plan) == [step.replace("ladle", "cup") for step in DEMO1_PLAN]
 
 
 @pytest.mark.parametrize(
@@ -90,8 +90,8 @@ def test_own_scenes_use_their_affordance(scene, name, tool, source, target) -> N
     result = plan_from_state(s)
     aff = {a.name for a in s.object(tool).affordances}.pop()
     assert result.status == "solved" and result.cost == 7
-    assert f"do_{aff} {tool} loc1 {source} loc1" in result.plan
-    assert f"cease_{aff} {tool} loc1 {target} loc1" in result.plan
+    assert f"do_{aff} {tool} loc1 {source} loc1" in texts(result.plan)
+    assert f"cease_{aff} {tool} loc1 {target} loc1" in texts(result.plan)
     assert _replay(s, result.plan)
 
 
@@ -100,8 +100,8 @@ def test_two_transfers_in_one_goal(scene) -> None:
     result = plan_from_state(s)
     assert result.status == "solved"
     assert result.cost == 14 == len(result.plan)
-    assert any(step.startswith("cease_liquid ladle") for step in result.plan)
-    assert any(step.startswith("cease_powder spoon") for step in result.plan)
+    assert any(str(step).startswith("cease_liquid ladle") for step in result.plan)
+    assert any(str(step).startswith("cease_powder spoon") for step in result.plan)
     assert _replay(s, result.plan)
 
 
@@ -117,8 +117,8 @@ def test_man_disable_steers_plan(scene) -> None:
     # the ladle may not go into the pot: the cup does the job
     result = plan_from_state(s, disabled=[("ladle", "pot")])
     assert result.status == "solved"
-    assert "do_liquid cup loc1 pot loc1" in result.plan
-    assert not any("ladle" in step for step in result.plan)
+    assert "do_liquid cup loc1 pot loc1" in texts(result.plan)
+    assert not any("ladle" in step.objects for step in result.plan)
 
 
 def test_goal_already_true_gives_empty_plan(scene) -> None:
@@ -135,7 +135,7 @@ def test_plan_from_intermediate_state(scene) -> None:
     state = SymbolicState(at=("pot", "loc1"), held="ladle", held_loc="loc2", has={"pot": {"liquid"}})
     result = plan_from_state(s, state)
     # the robot is already at the pot with the ladle: take liquid right there
-    assert result.plan[0] == "do_liquid ladle loc2 pot loc1"
+    assert str(result.plan[0]) == "do_liquid ladle loc2 pot loc1"
     assert result.cost == len(result.plan) == 4
     assert _replay_from(s, state, result.plan)
 
@@ -197,13 +197,14 @@ def test_same_input_same_text_and_plan(scene) -> None:
     assert solve(domain_pddl(a), problem_pddl(a)).plan == solve(domain_pddl(b), problem_pddl(b)).plan
 
 
+@pytest.mark.integration
 def test_plan_independent_of_hash_seed() -> None:
     """The translator runs in-process: its output must not depend on Python's hash seed."""
     code = textwrap.dedent(
         """
-        from services.scene.load import load_scene
-        from services.planner.planner import plan_from_state
-        print("|".join(plan_from_state(load_scene("scenes/soup_and_sugar.json")).plan))
+        from services.kernel.scene_loader import load_scene
+        from services.planner.symbolic_planner import plan_from_state
+        print("|".join(map(str, plan_from_state(load_scene("scenes/soup_and_sugar.json")).plan)))
         """
     )
     plans = set()

@@ -10,12 +10,13 @@ from __future__ import annotations
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from services.kernel.scene_loader import derive_can_carry, scene_from_dict
 from services.planner.pddl import domain_pddl, problem_pddl
-from services.planner.planner import Planner, goal_precheck
 from services.planner.solver import default_solver
 from services.planner.state_search import parse_sas, uniform_cost
+from services.planner.symbolic_planner import Planner, goal_precheck
 from services.planner.symbolic_state import SymbolicState, goal_holds, initial_state, static_facts
-from services.scene.load import derive_can_carry, scene_from_dict
+from tests.tiers import examples
 
 KINDS = ("liquid", "powder")
 MOSTLY_TRUE = st.sampled_from([True, True, True, False])
@@ -73,12 +74,12 @@ def locs_for(scene, obj: str, kind: str | None = None) -> set[str]:
     return {f"loc{k}" for k, a in enumerate(affs, 1) if kind is None or a.name == kind}
 
 
-def oracle_valid(scene, state: SymbolicState, plan: list[str]) -> bool:
+def oracle_valid(scene, state: SymbolicState, plan: list) -> bool:
     """Whether every step's preconditions hold where it is applied (the domain's documented rules)."""
     carry = derive_can_carry(scene)
     static = static_facts(scene)
     for step in plan:
-        name, *a = step.split()
+        name, *a = str(step).split()  # the oracle reads the text on its own
         off = state.disabled
         if name == "gofromto":
             ok = (
@@ -126,7 +127,7 @@ def oracle_valid(scene, state: SymbolicState, plan: list[str]) -> bool:
     return goal_holds(scene, state)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenes())
 def test_fd_plans_valid_optimal_and_deterministic(scene) -> None:
     planner = Planner(prune=False)
@@ -147,7 +148,7 @@ def test_fd_plans_valid_optimal_and_deterministic(scene) -> None:
         assert other.path is None and result.reason
 
 
-@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenes())
 def test_pruning_keeps_optimal_cost(scene) -> None:
     full = Planner(prune=False).plan_from_state(scene)

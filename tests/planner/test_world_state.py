@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from services.bus.messages import PlanMsg, decode, encode
+from services.kernel.messages import PlanMsg, decode, encode
 from services.planner.feasibility import plan_feasible
 from services.planner.plan_message import plan_message
-from services.planner.planner import plan_from_state
+from services.planner.symbolic_planner import plan_from_state
 from services.planner.symbolic_state import goal_holds, state_from_world
+from tests.paper import texts
 
 
 def test_empty_handed_robot_away_from_objects_is_idle(scene) -> None:
@@ -28,7 +29,7 @@ def test_holding_full_ladle_at_the_bowl_needs_two_steps(scene) -> None:
     ]
     state = state_from_world(s, facts, "ladle", 2)
     assert state.at == ("bowl", "loc1") and state.held_loc == "loc2"
-    assert plan_from_state(s, state).plan == ["cease_liquid ladle loc2 bowl loc1", "ungrip ladle"]
+    assert texts(plan_from_state(s, state).plan) == ["cease_liquid ladle loc2 bowl loc1", "ungrip ladle"]
 
 
 def test_spilled_pot_makes_goal_unreachable(scene) -> None:

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -15,7 +14,7 @@ import zenoh
 
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
-from tests.netutil import router_in_thread
+from tests.netutil import holds_within, router_in_thread
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -71,10 +70,5 @@ def stop(proc: subprocess.Popen, sig: int = signal.SIGTERM, timeout_s: float = 2
 
 
 def wait_until(predicate, timeout_s: float = 10.0, period_s: float = 0.02) -> bool:
-    """Poll ``predicate`` until true or timeout (a condition, not a fixed sleep)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(period_s)
-    return predicate()
+    """Poll ``predicate`` until true or timeout (a condition, not a fixed sleep): tests.netutil.holds_within."""
+    return holds_within(predicate, timeout_s, period_s)

@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from services.bus import messages as m
 from services.bus import viz
 from services.bus.session import attachment_for
+from services.kernel import messages as m
 from services.recorder.episode_writer import RECORDER_METADATA, EpisodeWriter
 from services.recorder.logfile import LogReader, decode_logged
 
@@ -112,3 +112,32 @@ def test_flush_makes_messages_readable_before_finish(tmp_path):
     reader = LogReader(cut)
     assert [x.data for x in reader.messages()] == [data]
     assert reader.truncated and not reader.complete
+
+
+@pytest.mark.parametrize("chunk_size", [200, 4096, 1 << 20])
+def test_the_chunked_writer_writes_the_bytes_of_mcaps_writer(chunk_size):
+    """ChunkedWriter's one-write add_message: the same file as mcap's Writer, chunk by chunk, byte for byte."""
+    import random
+
+    from mcap.writer import CompressionType, Writer
+
+    from services.recorder.episode_writer import ChunkedWriter
+
+    rng = random.Random(7)
+    files = []
+    for cls in (Writer, ChunkedWriter):
+        out = io.BytesIO()
+        writer = cls(out, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        writer.start(profile="", library="test")
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        channels = [writer.register_channel(f"tamp/c{i}", "json", schema, {"sender": "x"}) for i in range(3)]
+        rng.seed(7)
+        for i in range(500):
+            if i == 250:
+                writer.flush()  # closes the chunk in progress
+            writer.add_message(channel_id=rng.choice(channels), log_time=rng.randrange(10**9, 2 * 10**9),
+                               data=bytes(rng.randrange(256) for _ in range(rng.randrange(0, 80))),
+                               publish_time=rng.randrange(2**63), sequence=rng.randrange(2**32))
+        writer.finish()
+        files.append(out.getvalue())
+    assert files[0] == files[1]

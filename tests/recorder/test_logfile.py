@@ -7,7 +7,7 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from services.recorder.logfile import LogError, SchemaVersionError, TruncatedLogError, read_messages
 
 

@@ -5,14 +5,17 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 
-from services.bus import messages as m
+import pytest
+
 from services.bus import viz
 from services.bus.session import attachment_for
+from services.kernel import messages as m
 from services.recorder.episode_writer import RECORDER_METADATA
 from services.recorder.logfile import LogReader, read_messages
 from tests.recorder.harness import REPO, client_bus, router, start_recorder, stop, wait_until
+
+pytestmark = pytest.mark.integration
 
 
 def _status(i: int) -> m.EpisodeStatus:
@@ -59,18 +62,23 @@ def test_sigterm_gives_a_valid_file_with_counts(tmp_path):
     assert "1 sequence gaps" in err and f"gaps on {m.EPISODE_STATUS.key} from alpha: 1" in err
 
 
-def test_sigkill_then_recover_keeps_everything_older_than_a_second(tmp_path):
+def test_sigkill_then_recover_keeps_everything_it_had_flushed(tmp_path):
+    """The recorder closes a chunk at least every 0.5 s: once the old messages are in a closed chunk on disk
+    (what the test waits for, while the bus stays busy), a SIGKILL loses none of them."""
     out = tmp_path / "killed.mcap"
     fixed = tmp_path / "fixed.mcap"
     with router() as endpoint, client_bus("alpha", endpoint) as alpha:
         proc = start_recorder(endpoint, out, alpha)
         old = [alpha.publish(m.EPISODE_STATUS, _status(i)).header.seq for i in range(200)]
-        t_old = time.monotonic()
         newer = 0
-        while time.monotonic() - t_old < 1.2:  # keep the bus busy for a second before the kill
-            alpha.publish(m.EPISODE_STATUS, _status(1000 + newer))
+
+        def old_ones_flushed() -> bool:
+            nonlocal newer
+            alpha.publish(m.EPISODE_STATUS, _status(1000 + newer))  # the bus stays busy up to the kill
             newer += 1
-            time.sleep(0.002)
+            return sum(1 for _ in LogReader(out).messages()) > len(old)
+
+        assert wait_until(old_ones_flushed, timeout_s=60.0), "the recorder never flushed a chunk"
         proc.send_signal(signal.SIGKILL)
         proc.communicate(timeout=10)
     tolerant = LogReader(out)

@@ -19,8 +19,10 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
-from services.bus import messages as m
+import pytest
+
 from services.bus.session import DropCounter, attachment_for
+from services.kernel import messages as m
 from services.recorder.episode_writer import RECORDER_METADATA
 from services.recorder.logfile import LogReader, read_messages
 from services.recorder.recorder import Recording, backlog_drop_key
@@ -150,8 +152,10 @@ def test_close_lets_a_sample_waiting_for_room_finish_before_the_file_ends(tmp_pa
 
     producer = threading.Thread(target=produce, daemon=True)
     producer.start()
-    # white-box: the producer is inside enqueue() and the queue is full, so it waits for room
-    assert wait_until(lambda: rec._waiting == 1 and rec._backlog > 4096 - 400, timeout_s=15.0)
+    # white-box: the producer is inside enqueue() and the queue is full (one more sample would not fit),
+    # so it waits for room
+    size = sum(len(part) for part in _sample(0, 300)[1:])
+    assert wait_until(lambda: rec._waiting == 1 and rec._backlog > 4096 - size, timeout_s=15.0)
     threading.Timer(0.5, disk.catch_up).start()  # room comes while close() is under way
     stats = rec.close()
     done.set()
@@ -242,6 +246,7 @@ class SlowReader(threading.Thread):
                 pass
 
 
+@pytest.mark.integration
 def test_recorder_process_on_a_slow_fifo_counts_every_message_it_could_not_write(tmp_path):
     fifo = tmp_path / "slow.fifo"
     os.mkfifo(fifo)

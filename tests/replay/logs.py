@@ -5,9 +5,11 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from services.bus import messages as m
 from services.bus.session import attachment_for
+from services.kernel import messages as m
+from services.kernel.step import Step
 from services.recorder.episode_writer import EpisodeWriter
+from tests.motion.worlds import scene
 
 SEC = 1_000_000_000
 
@@ -46,8 +48,8 @@ def toy_motion_reply(request: m.MotionRequest) -> m.MotionReply:
 
 
 def motion_request(i: int) -> m.MotionRequest:
-    return m.MotionRequest(request_id=f"r{i}", step="move_base loc1", mode="simulate", seed=i,
-                           world=m.MotionWorld(scene={}, robot=m.BaseState(0.1 * i, 0.2, 0.0),
+    return m.MotionRequest(request_id=f"r{i}", step=Step.parse("ungrip ladle"), mode="simulate", seed=i,
+                           world=m.MotionWorld(scene=scene([]), robot=m.BaseState(0.1 * i, 0.2, 0.0),
                                                arm=m.ArmState(), objects=[]))
 
 

@@ -6,11 +6,15 @@ import signal
 import threading
 import time
 
-from services.bus import messages as m
+import pytest
+
 from services.bus.session import parse_attachment
+from services.kernel import messages as m
 from services.recorder.logfile import LogReader, read_messages
 from tests.recorder.harness import client_bus, router, start_recorder, stop, tamp, wait_until
 from tests.replay.logs import SEC, write_log
+
+pytestmark = pytest.mark.integration
 
 N = 9
 SPAN_S = 0.8
@@ -52,14 +56,19 @@ def _span(got) -> float:
 
 
 def test_rate_scales_the_logged_timing_and_headers_survive(tmp_path):
+    """The process paces what it publishes: at --rate 1 and 2 the log's 0.8 s do not arrive sooner.
+
+    Only lower bounds: a loaded machine can deliver late, never early. How the schedule follows the log
+    (and that --rate 0 never waits) is tests/replay/test_playback.py's, against a fake clock. The span is
+    taken from the third message on (0.7 s of the log's time): the first ones may wait for the routes.
+    """
     log = _log(tmp_path)
     with router() as endpoint:
         real = _replay(endpoint, log, "--rate", "1")
-        fast = _replay(endpoint, log, "--rate", "0")
         double = _replay(endpoint, log, "--rate", "2")
-    assert 0.7 * SPAN_S < _span(real) < 3.0 * SPAN_S
-    assert _span(fast) < 0.5 * _span(real)
-    assert 0.25 * _span(real) < _span(double) < 0.9 * _span(real)
+    scheduled_s = SPAN_S * (N - 2) / (N - 1)
+    assert _span(real[2:]) >= 0.9 * scheduled_s
+    assert _span(double[2:]) >= 0.9 * scheduled_s / 2
     statuses = [att for _, key, att in real if key == m.EPISODE_STATUS.key]
     assert statuses == [("planner", i, 77 + int(i * SPAN_S / (N - 1) * SEC)) for i in range(N)]
 

@@ -7,8 +7,9 @@ import json
 import pytest
 from mcap.writer import Writer
 
-from services.bus import messages as m
 from services.cli import main
+from services.kernel import messages as m
+from services.kernel.step import Step
 from services.recorder.logfile import read_messages
 from services.replay import verify
 from services.replay.verify import first_difference, verify_messages
@@ -99,8 +100,8 @@ def test_crashing_verifier_is_a_difference_not_a_crash(tmp_path, monkeypatch):
 
 def _real_motion_log(path, *, alter: bool = False):
     """Requests on a real scene answered by the real plan_motion (one reply changed if alter)."""
-    from services.motion.primitives import plan_motion
-    from services.scene.load import load_scene, scene_to_dict
+    from services.kernel.scene_loader import load_scene
+    from services.motion.motion_planner import plan_motion
 
     scene = load_scene(REPO / "scenes" / "soup_demo1.json")
     robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
@@ -108,8 +109,8 @@ def _real_motion_log(path, *, alter: bool = False):
     entries = []
     steps = ["gofromto idle loc1 ladle loc1", "gofromto idle loc1 ladle loc1", "grip ladle loc1"]
     for i, step in enumerate(steps):
-        world = m.MotionWorld(scene=scene_to_dict(scene), robot=robot, arm=arm, objects=[])
-        request = m.MotionRequest(request_id=f"r{i}", step=step, mode="simulate", seed=i, world=world)
+        world = m.MotionWorld(scene=scene, robot=robot, arm=arm, objects=[])
+        request = m.MotionRequest(request_id=f"r{i}", step=Step.parse(step), mode="simulate", seed=i, world=world)
         reply = plan_motion(request)
         if i == 0:
             assert reply.feasible, reply.reason  # the next requests start where this one ends
@@ -130,11 +131,3 @@ def test_altered_plan_motion_reply_fails(tmp_path, capsys):
     assert main(["replay", str(_real_motion_log(tmp_path / "m.mcap", alter=True)), "--verify"]) == 1
     out = capsys.readouterr().out
     assert "compared 3, identical 2, different 1" in out and "$.end_robot.y" in out
-
-
-def test_missing_motion_package_is_reported(tmp_path, monkeypatch, capsys):
-    import sys
-
-    monkeypatch.setitem(sys.modules, "services.motion.primitives", None)  # import now fails
-    assert main(["replay", str(motion_log(tmp_path / "m.mcap", n=2)), "--verify"]) == 1
-    assert "plan_motion is not importable" in capsys.readouterr().err

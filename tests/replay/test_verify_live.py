@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
-from services.bus import messages as m
+import pytest
+
 from services.cli import main
+from services.kernel import messages as m
+from services.kernel.scene_loader import load_scene
+from services.kernel.step import Step
 from services.recorder.logfile import read_messages
-from services.scene.load import load_scene, scene_to_dict
 from tests.recorder.harness import REPO, client_bus, router, start_recorder, stop, tamp, wait_until
+
+pytestmark = pytest.mark.integration
 
 
 def _logged_replies(path) -> int:
@@ -16,7 +21,7 @@ def _logged_replies(path) -> int:
 def test_replies_of_the_live_motion_service_verify(tmp_path, capsys):
     scene = load_scene(REPO / "scenes" / "soup_demo1.json")
     robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
-    world = m.MotionWorld(scene=scene_to_dict(scene), robot=robot, arm=m.ArmState(), objects=[])
+    world = m.MotionWorld(scene=scene, robot=robot, arm=m.ArmState(), objects=[])
     log = tmp_path / "live.mcap"
     replies: list[m.MotionReply] = []
     with router() as endpoint, client_bus("planner", endpoint) as planner:
@@ -27,7 +32,8 @@ def test_replies_of_the_live_motion_service_verify(tmp_path, capsys):
             planner.subscribe(m.MOTION_REPLY, replies.append)
             steps = ["gofromto idle loc1 ladle loc1", "gofromto idle loc1 pot loc1", "grip ladle loc1"]
             for i, step in enumerate(steps):
-                request = m.MotionRequest(request_id=f"r{i}", step=step, mode="simulate", seed=i, world=world)
+                request = m.MotionRequest(request_id=f"r{i}", step=Step.parse(step), mode="simulate", seed=i,
+                                          world=world)
                 planner.publish(m.MOTION_REQUEST, request)
             assert wait_until(lambda: len(replies) == len(steps), timeout_s=60), replies
             assert wait_until(lambda: _logged_replies(log) == len(steps), timeout_s=10)

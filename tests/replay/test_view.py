@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import shutil
 import subprocess
 import sys
@@ -13,11 +12,13 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 
-from services.bus import messages as m
 from services.cli import main
+from services.kernel import messages as m
+from services.kernel import scene as sm
+from services.kernel.step import Step
 from services.replay import view_geometry as g
-from services.replay.command import add_rerun_arguments
-from services.scene import model as sm
+from services.replay.audit import log_scene
+from services.replay.command import DEFAULT_RERUN_URL
 from tests.replay.logs import SEC, write_log
 
 
@@ -39,9 +40,9 @@ def _episode(tmp_path):
     drive = m.Trajectory(base=[(0.5, 0.5, 0.0), (1.0, 1.5, 1.57)])
     reach = m.Trajectory(pre_arm=[(0.6, 0.0)], arm=[(0.5, 0.0), (0.5, 0.3)])
     plan = m.PlanMsg(episode_id="e", plan_id=1, status="solved", cost=2,
-                     steps=["move_base loc1", "grasp ladle"],
-                     motions=[m.StepMotion(step="move_base loc1", trajectory=drive),
-                              m.StepMotion(step="grasp ladle", trajectory=reach)])
+                     steps=[Step.parse("gofromto idle loc1 ladle loc1"), Step.parse("grip ladle loc1")],
+                     motions=[m.StepMotion(step=Step.parse("gofromto idle loc1 ladle loc1"), trajectory=drive),
+                              m.StepMotion(step=Step.parse("grip ladle loc1"), trajectory=reach)])
     entries.append((m.PLAN.key, plan, "planner", SEC // 10, SEC // 10))
     for i in range(40):  # 4 s of robot state at 10 Hz, driving along x and extending the arm
         t = SEC // 5 + i * SEC // 10
@@ -127,14 +128,62 @@ def test_view_writes_an_rrd_rerun_accepts_with_moving_robot(tmp_path, capsys):
     reach_strips = _values(entities["/world/plan/steps/01/arm"], "strip")
     assert [len(s) for s in reach_strips[0]] == [1, 2]
     docs = " ".join(str(v) for v in _instances(entities["/plan"], "text"))
-    assert "▶ grasp ladle" in docs and "step_failed" in docs
+    assert "▶ grip ladle loc1" in docs and "step_failed" in docs
+    # the Stretch from its URDF meshes: every checked link, the lift carriage riding the lift
+    for link in ("base_link", "link_mast", "link_lift", "link_arm_l0", "link_gripper_fingertip_left"):
+        assert _values(entities[f"/world/robot/urdf/{link}"], "vertex_positions"), link
+    carriage_z = {round(t[2], 3) for t in _instances(entities["/world/robot/urdf/link_lift"], "translation")}
+    assert len(carriage_z) > 5
+    assert {s for row in _values(entities["/contact"], "StateChange:state") for s in row} == {"clear"}
 
 
-def test_rerun_flags_match_rerun_script_add_args():
-    ours, theirs = argparse.ArgumentParser(), argparse.ArgumentParser()
-    add_rerun_arguments(ours)
-    rr.script_add_args(theirs)
-    assert sorted(a.dest for a in ours._actions) == sorted(a.dest for a in theirs._actions)
+def test_a_collision_shows_red_on_the_timeline_and_on_the_link(tmp_path, capsys):
+    """The base driven into the table (2, 2) for a second: the audit's overlap, drawn."""
+    entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", 0, 0)]
+    for i in range(30):
+        t = SEC + i * SEC // 10
+        y = 1.8 if 10 <= i < 20 else 0.5  # into the table, else clear of it and of the pot at (2, 1)
+        entries.append((m.ROBOT_STATE.key, m.RobotState(base=m.BaseState(2.0, y, 0.0), arm=m.ArmState()),
+                        "bridge", t, t))
+    collision = m.Collision(link="base_link", object="table", depth_m=0.004, position=(2.0, 1.9, 0.1),
+                            base=m.BaseState(2.0, 1.8, 0.0), arm=m.ArmState(), command_id="c")
+    entries.append((m.SIM_COLLISION.key, collision, "bridge", 2 * SEC, 2 * SEC))
+    log = write_log(tmp_path / "hit.mcap", entries)
+    out = tmp_path / "hit.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
+    entities = _columns(out)
+    lane = [row[0] for row in _values(entities["/contact"], "StateChange:state")]
+    assert lane == ["clear", "collision", "clear"]
+    colors = _instances(entities["/world/robot/urdf/base_link"], "albedo_factor")
+    assert g.COLLISION_RGBA32 in colors and colors[-1] != g.COLLISION_RGBA32  # red, then its own colour again
+    assert _values(entities["/world/contacts/stopped"], "positions")
+    logs = " ".join(str(v) for v in _instances(entities["/logs/collisions"], "text"))
+    assert "collision: base_link with table" in logs
+
+
+def test_url_without_a_value_is_reruns_default_viewer_address():
+    from services.cli import build_parser
+
+    parser = build_parser()
+    assert parser.parse_args(["view", "x.mcap", "--url"]).url == DEFAULT_RERUN_URL
+    assert parser.parse_args(["view", "x.mcap", "--url", "rerun+http://h:1/proxy"]).url == "rerun+http://h:1/proxy"
+    assert parser.parse_args(["view", "x.mcap"]).url is None
+    # the bus flag --connect of the live view is not Rerun's: it takes an endpoint
+    assert parser.parse_args(["view", "--live", "--connect", "tcp/127.0.0.1:7447"]).connect == ["tcp/127.0.0.1:7447"]
+    assert DEFAULT_RERUN_URL in rr.RecordingStream.connect_grpc.__doc__  # what connect_grpc(None) would use
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["view"], "give a LOG to view, or --live"),
+    (["view", "x.mcap", "--live"], "not both"),
+    (["view", "x.mcap", "--connect", "tcp/127.0.0.1:7447"], "bus flags: they go with --live"),
+    (["view", "x.mcap", "--save", "x.rrd", "--web"], "--save and --web: give one output"),
+    (["view", "--live", "--url", "tcp/127.0.0.1:7447"], "--url tcp/127.0.0.1:7447: expected a Rerun Viewer address"),
+])
+def test_a_bad_view_command_line_is_one_line_and_exit_2(argv, says, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert says in err and len(err.splitlines()) == 1, err
 
 
 def test_container_geometry_and_gripper_reach():
@@ -143,11 +192,10 @@ def test_container_geometry_and_gripper_reach():
                          shape="container")
     bottom, *walls = g.object_boxes(pot)
     assert bottom.center[2] < 0.02 and all(w.half_size[2] == pytest.approx(0.15) for w in walls)
-    d = g.StretchDims()
-    near = g.gripper_point(d, m.BaseState(0.0, 0.0, 0.0), 0.5, 0.0)
-    far = g.gripper_point(d, m.BaseState(0.0, 0.0, 0.0), 0.5, 0.3)
+    near = g.gripper_point(m.BaseState(0.0, 0.0, 0.0), 0.5, 0.0)
+    far = g.gripper_point(m.BaseState(0.0, 0.0, 0.0), 0.5, 0.3)
     assert far[1] == pytest.approx(near[1] - 0.3)  # the arm extends along base -y
-    turned = g.gripper_point(d, m.BaseState(0.0, 0.0, 3.14159265), 0.5, 0.0)
+    turned = g.gripper_point(m.BaseState(0.0, 0.0, 3.14159265), 0.5, 0.0)
     assert turned[1] == pytest.approx(-near[1], abs=1e-6)
     assert g.filled_affordances(["has_liquid(pot)", "inside(ladle,pot)", "has_water( cup )"]) == {
         "cup": ["water"], "pot": ["liquid"]}
@@ -165,19 +213,6 @@ def test_mocap_poses_are_decimated_to_the_view_rate(tmp_path, capsys):
     poses = _values(_columns(out)["/world/objects/pot"], "translation")
     assert 25 <= len(poses) - 1 <= 35  # the scene pose, then about 30 of the 240 frames
     assert poses[-1][0][0] > 2.2
-
-
-def test_invalid_scene_is_reported_in_the_view_not_a_crash(tmp_path, capsys):
-    state = m.RobotState(base=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState())
-    bad = m.SceneMsg(episode_id="e", scene={"name": "x", "objects": "not a list"})
-    log = write_log(tmp_path / "bad_scene.mcap", [
-        (m.SCENE.key, bad, "planner", 0, 0),
-        (m.ROBOT_STATE.key, state, "bridge", 1, 1)])
-    out = tmp_path / "bad.rrd"
-    assert main(["view", str(log), "--save", str(out)]) == 0
-    entities = _columns(out)
-    assert "not a valid scene" in " ".join(str(v) for v in _instances(entities["/logs/view"], "text"))
-    assert "/world/robot" in entities
 
 
 def test_mesh_objects_are_drawn_as_their_mesh(tmp_path, capsys):
@@ -215,16 +250,16 @@ def test_scene_file_for_a_log_without_scene_message(tmp_path, capsys):
 
 
 def test_step_paths_carry_the_base_and_put_pre_arm_moves_before_driving():
-    d = g.StretchDims()
     start = m.BaseState(0.0, 0.0, 0.0)
-    drive = m.StepMotion(step="go", trajectory=m.Trajectory(base=[(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)],
-                                                            pre_arm=[(0.5, 0.0)], arm=[(0.5, 0.2)]))
-    reach = m.StepMotion(step="reach", trajectory=m.Trajectory(arm=[(0.6, 0.1)]))
-    (_, base1, arm1), (_, base2, arm2) = g.step_paths([drive, reach], start, d)
+    drive = m.StepMotion(step=Step.parse("gofromto idle loc1 ladle loc1"),
+                         trajectory=m.Trajectory(base=[(0.0, 0.0, 0.0), (1.0, 0.0, 0.0)], pre_arm=[(0.5, 0.0)],
+                                                 arm=[(0.5, 0.2)]))
+    reach = m.StepMotion(step=Step.parse("grip ladle loc1"), trajectory=m.Trajectory(arm=[(0.6, 0.1)]))
+    (_, base1, arm1), (_, base2, arm2) = g.step_paths([drive, reach], start)
     assert [p[:2] for p in base1] == [(0.0, 0.0), (1.0, 0.0)] and base2 == []
-    assert arm1[0] == g.gripper_point(d, start, 0.5, 0.0)
-    assert arm1[1] == g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.5, 0.2)
-    assert arm2 == [g.gripper_point(d, m.BaseState(1.0, 0.0, 0.0), 0.6, 0.1)]
+    assert arm1[0] == g.gripper_point(start, 0.5, 0.0)
+    assert arm1[1] == g.gripper_point(m.BaseState(1.0, 0.0, 0.0), 0.5, 0.2)
+    assert arm2 == [g.gripper_point(m.BaseState(1.0, 0.0, 0.0), 0.6, 0.1)]
 
 
 def test_colours_put_content_before_held_and_containers_show_content_inside():
@@ -245,7 +280,7 @@ def test_colours_put_content_before_held_and_containers_show_content_inside():
 
 
 def test_blueprint_camera_looks_at_the_room_from_the_front(tmp_path):
-    from services.replay import view
+    from services.replay import view_drawing as view
 
     scene = msgspec.convert(_scene(), sm.Scene)
     eye = view._eye(scene)
@@ -257,8 +292,8 @@ def test_blueprint_camera_looks_at_the_room_from_the_front(tmp_path):
     from services.replay.replayer import load_log
 
     messages, _ = load_log(str(log), prog="test")
-    assert view.first_scene(messages) == scene
-    assert view.first_scene(messages[1:]) is None
+    assert log_scene(messages) == scene
+    assert log_scene(messages[1:]) is None
     view.blueprint(scene), view.blueprint(None)  # both build
 
 

@@ -8,11 +8,11 @@ from typing import Any
 
 import numpy as np
 
-from services.bus import messages as m
-from services.motion import stretch as st
+from services.kernel import messages as m
+from services.kernel import stretch as st
+from services.kernel.scene import Scene
+from services.kernel.scene_loader import scene_from_dict
 from services.robot_bridge.sim_backend import SimStretch
-from services.scene.load import scene_from_dict
-from services.scene.model import Scene
 
 DT_S = 0.02
 REPO = Path(__file__).resolve().parents[2]
@@ -69,10 +69,20 @@ def reach_pose(point: np.ndarray, theta: float, extension_m: float) -> tuple[tup
     return (x, y, theta), (float(point[2]) - st.GRIPPER_Z_OFFSET_M, extension_m)
 
 
+FINGER_CLEARANCE_M = 0.03
+"""Grasps are raised this far above the object's bottom, as the motion planner raises them: the
+fingertips hang 1.8 cm below the grasp centre, and the simulator's contact check would find them
+in the table otherwise."""
+
+
 def grip_ladle(sim: SimStretch, loc: int = 1, command_id: str = "grip") -> list[Any]:
-    """Drive to the ladle on the table (arm pointing +y) and grip it at ``loc``."""
-    point = sim.world.grasp_point("ladle", loc)
+    """Drive to the ladle on the table (arm pointing +y) and grip it at ``loc``, raised as the planner does.
+
+    The lift rises to the grasp height before the base drives (the planner's pre_arm), so the
+    gripper comes over the table's edge, not into it.
+    """
+    point = sim.world.grasp_point("ladle", loc) + np.array([0.0, 0.0, FINGER_CLEARANCE_M])
     base, arm = reach_pose(point, math.pi, 0.2)
     cmd = m.RobotCommand(command_id=command_id, kind="grip", object="ladle", grasp_loc=loc,
-                         trajectory=m.Trajectory(base=[base], arm=[arm]))
+                         trajectory=m.Trajectory(pre_arm=[(arm[0], 0.0)], base=[base], arm=[arm]))
     return run_until_idle(sim, cmd)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.robot_bridge import stretch_model as sm
+from services.kernel import stretch as sm
 from services.robot_bridge.arm_controller import ArmJoints, follow_arm_waypoints, move_joint
 
 DT = [0.02]

@@ -9,7 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_bridge import stretch_model as sm
+from services.kernel import stretch as sm
+from services.kernel.pose import wrap_angle
+from services.kernel.scene import SimFaults
 from services.robot_bridge.base_controller import (
     HEADING_THRESHOLD_RAD,
     LOOKAHEAD_M,
@@ -20,8 +22,7 @@ from services.robot_bridge.base_controller import (
     rotate_to,
 )
 from services.robot_bridge.faults import FaultModel
-from services.robot_bridge.geometry import wrap_angle
-from services.scene.model import SimFaults
+from tests.tiers import examples
 
 DT = [0.02]
 
@@ -116,7 +117,7 @@ def test_alignment_error_stays_within_threshold_and_repeats_with_the_seed():
                                                                            first[1] - perfect.y) > 1e-3
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=examples(25), deadline=None)
 @given(x=st.floats(-2.0, 2.0), y=st.floats(-2.0, 2.0), theta=st.floats(-math.pi, math.pi),
        start_theta=st.floats(-math.pi, math.pi), drift=st.sampled_from([0.0, 0.01, 0.03]))
 def test_any_waypoint_is_reached_from_any_heading(x, y, theta, start_theta, drift):

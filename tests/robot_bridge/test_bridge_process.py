@@ -8,25 +8,21 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 
 import pytest
 
-from services.bus import messages as m
 from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
-from tests.netutil import router_in_thread
+from services.kernel import messages as m
+from tests.netutil import holds_within, router_in_thread
 from tests.robot_bridge.fixtures import REPO, kitchen_dict
+
+pytestmark = pytest.mark.integration
 
 
 def wait_for(predicate: Callable[[], bool], timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
+    return holds_within(predicate, timeout_s)
 
 
 class Probe:

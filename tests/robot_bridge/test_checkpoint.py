@@ -9,13 +9,13 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.bus import messages as m
 from services.bus.clock import ManualClock
+from services.kernel import messages as m
+from services.kernel.scene_loader import scene_from_dict
 from services.robot_bridge import checkpoint
 from services.robot_bridge.events import parse_event
 from services.robot_bridge.service import BridgeService
 from services.robot_bridge.sim_backend import SimStretch
-from services.scene.load import scene_from_dict
 from tests.fakebus import FakeBus
 from tests.robot_bridge.fixtures import DT_S, grip_ladle, kitchen, kitchen_dict
 

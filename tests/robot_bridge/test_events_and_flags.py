@@ -24,7 +24,7 @@ def test_events_parse(text, expected):
 
 @pytest.mark.parametrize(("text", "message"), [
     ("remove:ladle", "expected T:KIND:ARGS"),
-    ("x:remove:ladle", "time 'x' is not a number"),
+    ("x:remove:ladle", "time 'x' is not seconds or stepK+seconds"),
     ("-1:remove:ladle", "must be >= 0"),
     ("1:explode:ladle", "kind 'explode'"),
     ("1:move:ladle", "expected T:move:OBJ:x,y,z"),
@@ -88,3 +88,17 @@ def test_pacer_runs_at_the_speed_factor_and_flat_out_only_while_busy():
     late = Pacer(1.0, now_s=0.0)
     assert late.wait_s(0.02, busy=False, now_s=10.0) == pytest.approx(0.0)  # far behind: no burst later
     assert late.wait_s(0.02, busy=False, now_s=10.0) <= 0.02
+
+
+def test_an_event_pinned_to_a_step_counts_from_when_the_robot_begins_it():
+    from services.robot_bridge.events import arm, due
+
+    events = [parse_event("step2+1.5:remove:cup"), parse_event("3:spill:pot")]
+    assert events[0].after_step == 2 and "step 2 + 1.50 s" in events[0].describe()
+    assert [e.kind for e in due(list(events), 10 * 10**9)] == ["spill"], "not before its step begins"
+    armed = arm(arm(events, 0, 4 * 10**9), 1, 7 * 10**9)  # step 1 began at 4 s, step 2 at 7 s
+    assert [(e.kind, e.at_ns, e.after_step) for e in armed] == [("remove", 8_500_000_000, None),
+                                                                ("spill", 3 * 10**9, None)]
+    assert arm(armed, 1, 20 * 10**9) == armed, "armed once: a replan's step 2 does not move it again"
+    with pytest.raises(EventError, match="stepK"):
+        parse_event("stepX+1:remove:cup")

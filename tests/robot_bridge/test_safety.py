@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from services.robot_bridge.safety import STALE_AFTER_NS, CommandContext, check_command
 from services.robot_bridge.sim_backend import SimStretch
 from tests.robot_bridge.fixtures import DT_S, kitchen

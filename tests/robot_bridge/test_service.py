@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
-from services.bus import messages as m
+import msgspec
+
 from services.bus.clock import ManualClock
+from services.kernel import messages as m
+from services.kernel.scene import Scene
 from services.robot_bridge.events import parse_event
 from services.robot_bridge.service import BridgeService
 from services.robot_bridge.sim_backend import SimStretch
-from services.robot_bridge.stretch_backend import StretchBodyBackend
 from tests.fakebus import FakeBus
-from tests.robot_bridge.fake_stretch_body import FakeStretch
 from tests.robot_bridge.fixtures import DT_S, kitchen, kitchen_dict
+from tests.robot_bridge.stretch_firmware import Hardware
+from tests.robot_bridge.stretch_rig import StretchRig
 
 
 def make_service(events=()) -> tuple[BridgeService, FakeBus]:
@@ -120,12 +123,12 @@ def test_without_a_scene_file_the_simulator_takes_the_published_scene():
     service = BridgeService(bus, SimStretch(None), clock=clock)
     send(service, bus, command_id="early", kind="grip", object="ladle")
     assert bus.of(m.ROBOT_FEEDBACK)[-1].status == "refused"  # nothing to grip yet
-    service.on_scene(m.SceneMsg(episode_id="e1", scene=kitchen_dict()))
+    service.on_scene(m.SceneMsg(episode_id="e1", scene=msgspec.convert(kitchen_dict(), Scene)))
     assert service.backend.state().base == m.BaseState(x=1.0, y=1.0, theta=0.0)
     bad = kitchen_dict()
-    bad["objects"][0]["properties"]["length"] = "long"
+    bad["objects"][0]["properties"]["length"] = -1.0  # typed, but no scene file could hold it
     bad["name"] = "other"
-    service.on_scene(m.SceneMsg(episode_id="e2", scene=bad))
+    service.on_scene(m.SceneMsg(episode_id="e2", scene=msgspec.convert(bad, Scene)))
     assert service.backend.scene.name == "kitchen"
     assert bus.logs[-1][0] == "error" and "$.objects[0].properties.length" in bus.logs[-1][1]
     service.tick(DT_S)
@@ -133,13 +136,52 @@ def test_without_a_scene_file_the_simulator_takes_the_published_scene():
 
 
 def test_real_backend_runs_under_the_same_service_on_the_host_clock():
-    bus = FakeBus("bridge", clock=ManualClock(1_700_000_000_000_000_000))
-    backend = StretchBodyBackend(FakeStretch(), kitchen())
-    service = BridgeService(bus, backend, clock=None, speed=0.0)
-    send(service, bus, command_id="g", kind="grip", object="ladle")
-    assert feedback(bus) == [("g", "accepted")]
-    tick_until_idle(service)
-    assert feedback(bus)[-1] == ("g", "succeeded")
-    [clock] = bus.of(m.SIM_CLOCK)[-1:]
-    assert clock.sim_time_ns == bus.clock.now_ns() and clock.speed == 1.0
-    assert not bus.of(m.SIM_TRUTH)  # the real world has no ground truth to publish
+    rig = StretchRig()
+    try:
+        bus = FakeBus("bridge", clock=ManualClock(1_700_000_000_000_000_000))
+        width = kitchen().object("ladle").properties.width
+        gripper = rig.robot.end_of_arm.get_joint("stretch_gripper")
+        pct = gripper.gripper_conversion.aperture_to_robotis(width)
+        rig.hardware.gripper.blocked_at_ticks = gripper.world_rad_to_ticks(gripper.pct_to_world_rad(pct))
+        service = BridgeService(bus, rig.backend, clock=None, speed=0.0)
+        send(service, bus, command_id="g", kind="grip", object="ladle")
+        assert feedback(bus) == [("g", "accepted")]
+        for _ in range(500):
+            service.tick(DT_S)
+            rig.hardware.advance(DT_S)
+            if not rig.backend.busy:
+                break
+        assert feedback(bus)[-1] == ("g", "succeeded")
+        [clock] = bus.of(m.SIM_CLOCK)[-1:]
+        assert clock.sim_time_ns == bus.clock.now_ns() and clock.speed == 1.0
+        assert not bus.of(m.SIM_TRUTH)  # the real world has no ground truth to publish
+    finally:
+        rig.close()
+
+
+def test_a_robot_that_is_not_ready_refuses_every_command_with_the_reason_until_it_is():
+    rig = StretchRig(Hardware(runstop=True))
+    try:
+        bus = FakeBus("bridge", clock=ManualClock(1_700_000_000_000_000_000))
+        service = BridgeService(bus, rig.backend, clock=None, speed=0.0)
+        service.tick(DT_S)
+        assert bus.logs[-1] == ("warning", "robot not ready, refusing commands: runstop: the runstop is active: "
+                                           "press the runstop button to release it")
+        cmd = m.RobotCommand(command_id="c1", kind="trajectory", trajectory=m.Trajectory(arm=[(0.5, 0.0)]))
+        cmd.header = m.Header(sender="planner", seq=0, stamp_ns=bus.clock.now_ns())
+        service.on_command(cmd)
+        [refused] = bus.of(m.ROBOT_FEEDBACK)
+        assert (refused.status, refused.reason) == (
+            "refused", "robot not ready: runstop: the runstop is active: press the runstop button to release it")
+        assert rig.hardware.board("lift").target_rad is None
+        rig.hardware.runstop = False  # released: the idle re-check sees it
+        for _ in range(60):
+            service.tick(DT_S)
+            rig.hardware.advance(DT_S)
+        assert ("info", "robot ready, accepting commands") in bus.logs
+        cmd.command_id = "c2"
+        cmd.header = m.Header(sender="planner", seq=1, stamp_ns=bus.clock.now_ns())
+        service.on_command(cmd)
+        assert (bus.of(m.ROBOT_FEEDBACK)[-1].command_id, bus.of(m.ROBOT_FEEDBACK)[-1].status) == ("c2", "accepted")
+    finally:
+        rig.close()

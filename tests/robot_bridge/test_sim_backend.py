@@ -7,11 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from services.bus import messages as m
+from services.kernel import messages as m
 from services.robot_bridge.base_controller import HEADING_THRESHOLD_RAD, POSITION_THRESHOLD_M
 from services.robot_bridge.events import parse_event
 from services.robot_bridge.sim_backend import GRASP_TOLERANCE_M, SimStretch
-from tests.robot_bridge.fixtures import DT_S, grip_ladle, kitchen, reach_pose, run_until_idle
+from tests.robot_bridge.fixtures import (
+    DT_S,
+    FINGER_CLEARANCE_M,
+    grip_ladle,
+    kitchen,
+    reach_pose,
+    run_until_idle,
+)
+
+RAISED = np.array([0.0, 0.0, FINGER_CLEARANCE_M])
+"""Reaches are raised as the planner raises grasps, or the fingertips would be in the table."""
 
 
 def test_grip_succeeds_at_the_grasp_point_and_closes_to_the_objects_width():
@@ -23,7 +33,7 @@ def test_grip_succeeds_at_the_grasp_point_and_closes_to_the_objects_width():
     assert state.arm.gripper_m == pytest.approx(0.03)
 
 
-@pytest.mark.parametrize("offset", [(2 * GRASP_TOLERANCE_M, 0.0, 0.0),
+@pytest.mark.parametrize("offset", [(2 * GRASP_TOLERANCE_M, 0.0, FINGER_CLEARANCE_M),
                                     (0.0, 0.0, 0.03 + 2 * GRASP_TOLERANCE_M)],
                          ids=["beside", "above the top"])
 def test_grip_fails_with_the_distance_when_the_gripper_is_not_at_the_grasp_point(offset):
@@ -53,7 +63,7 @@ def test_alignment_faults_put_the_gripper_off_the_grasp_point_within_the_thresho
     errors = []
     for seed in range(4):
         sim = SimStretch(kitchen(align_error_rad=0.05, position_error_m=0.02, seed=seed))
-        point = sim.world.grasp_point("ladle", 1)
+        point = sim.world.grasp_point("ladle", 1) + 2 * RAISED  # a reach, not a grip: the fingers stay above
         base, arm = reach_pose(point, math.pi, 0.5)
         [outcome] = run_until_idle(sim, m.RobotCommand(command_id="reach", kind="trajectory",
                                                        trajectory=m.Trajectory(base=[base], arm=[arm])))
@@ -66,19 +76,25 @@ def test_alignment_faults_put_the_gripper_off_the_grasp_point_within_the_thresho
 
 
 def _scoop_and_pour(sim: SimStretch, scoop_z: float) -> list:
-    """After gripping the ladle: put its tip at height scoop_z in the pot (do), then over the bowl (cease)."""
+    """After gripping the ladle: put its tip at height scoop_z in the pot (do), then over the bowl (cease).
+
+    The tip goes 5 cm short of the pot's centre so the gripper stays outside its wall (the held
+    ladle may pass through the wall: its tip is inside), and the base drives to the bowl between
+    the pot and the cup rather than through the pot.
+    """
     outcomes = []
-    for name, target, effect in (
-        ("pot", scoop_z, {"kind": "do", "affordance": "liquid", "receiver": "ladle", "sender": "pot"}),
-        ("bowl", 0.3, {"kind": "cease", "affordance": "liquid", "receiver": "bowl", "sender": "ladle"}),
+    for name, target, effect, via in (
+        ("pot", scoop_z, {"kind": "do", "affordance": "liquid", "receiver": "ladle", "sender": "pot"}, []),
+        ("bowl", 0.3, {"kind": "cease", "affordance": "liquid", "receiver": "bowl", "sender": "ladle"},
+         [(2.45, 0.4, math.pi / 2), (2.45, 2.3, math.pi / 2)]),
     ):
         centre = sim.world.bodies[name].frame.t
-        tip = np.array([centre[0], centre[1], target])
+        tip = np.array([centre[0] - 0.05, centre[1], target])
         # the ladle lies along world +x as gripped (theta = pi): its tip is 0.24 m (loc1 EE) +x of the gripper
         gripper = tip - np.array([0.24, 0.0, 0.0])
         base, arm = reach_pose(gripper, math.pi, 0.3)
         cmd = m.RobotCommand(command_id=f"to_{name}", kind="trajectory", effect=effect,
-                             trajectory=m.Trajectory(pre_arm=[(1.0, 0.2), (1.0, 0.0)], base=[base],
+                             trajectory=m.Trajectory(pre_arm=[(1.0, 0.2), (1.0, 0.0)], base=[*via, base],
                                                      arm=[(1.0, 0.3), arm]))
         outcomes += run_until_idle(sim, cmd)
     return outcomes
@@ -87,7 +103,7 @@ def _scoop_and_pour(sim: SimStretch, scoop_z: float) -> list:
 def test_do_and_cease_effects_apply_only_with_the_tip_in_place():
     sim = SimStretch(kitchen())
     assert grip_ladle(sim)[0].status == "succeeded"
-    ok = _scoop_and_pour(sim, scoop_z=0.1)
+    ok = _scoop_and_pour(sim, scoop_z=0.13)  # the arm tube (lift + 0.165 m) clears the pot's 0.25 m rim
     assert [o.status for o in ok] == ["succeeded", "succeeded"], ok
     truth = {b.name: b for b in sim.truth()[1]}
     assert truth["bowl"].has == ["liquid"] and truth["ladle"].has == [] and truth["pot"].has == ["liquid"]
@@ -134,7 +150,8 @@ def test_stop_halts_the_running_command():
 
 def test_gripper_first_closes_before_the_arm_moves():
     sim = SimStretch(kitchen())
-    point = sim.world.grasp_point("ladle", 1)
+    # a reach (no grip yet) keeps the open fingertips 2 mm over the ladle, within the grip's tolerance
+    point = sim.world.grasp_point("ladle", 1) + np.array([0.0, 0.0, 0.05])
     base, arm = reach_pose(point, math.pi, 0.2)
     run_until_idle(sim, m.RobotCommand(command_id="reach", kind="trajectory",
                                        trajectory=m.Trajectory(base=[base], arm=[arm])))
@@ -180,7 +197,7 @@ def test_simulation_repeats_exactly_with_the_same_seed():
         sim = SimStretch(kitchen(align_error_rad=0.02, position_error_m=0.01, rotation_drift_m_per_rad=0.01,
                                  seed=seed))
         run_until_idle(sim, m.RobotCommand(command_id="go", kind="trajectory",
-                                           trajectory=m.Trajectory(base=[(2.5, 2.5, 1.0), (1.5, 1.0, -2.0)])))
+                                           trajectory=m.Trajectory(base=[(2.5, 1.5, 1.0), (1.5, 1.0, -2.0)])))
         return sim.state().base
 
     assert final(3) == final(3)

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from services.bus import messages as m
-from services.robot_bridge.geometry import Frame
+from services.kernel import messages as m
+from services.kernel.pose import Frame
 from services.robot_bridge.sim_backend import SimStretch
 from services.robot_bridge.world import DO_RADIUS_M, SimWorld
 from tests.robot_bridge.fixtures import grip_ladle, kitchen, run_until_idle
@@ -19,7 +19,7 @@ def test_grasped_object_moves_rigidly_with_the_gripper():
     assert grip_ladle(sim)[0].status == "succeeded"
     before = sim.gripper_frame().inverse().compose(sim.world.bodies["ladle"].frame)
     grasp_in_gripper = sim.gripper_frame().local(sim.world.grasp_point("ladle", 1))
-    carry = m.Trajectory(arm=[(0.9, 0.2), (0.9, 0.0)], base=[(2.0, 2.0, -1.0)])
+    carry = m.Trajectory(arm=[(0.9, 0.2), (0.9, 0.0)], base=[(1.5, 2.0, -1.0)])  # beside the cup at (2, 2)
     outcome = run_until_idle(sim, m.RobotCommand(command_id="carry", kind="trajectory", trajectory=carry))
     assert outcome[0].status == "succeeded"
     ladle = sim.world.bodies["ladle"].frame
@@ -27,7 +27,7 @@ def test_grasped_object_moves_rigidly_with_the_gripper():
     np.testing.assert_allclose(after.R, before.R, atol=1e-9)
     np.testing.assert_allclose(after.t, before.t, atol=1e-9)
     # the object really went somewhere: it is near the robot's new place, not on the table
-    assert math.hypot(ladle.t[0] - 2.0, ladle.t[1] - 2.0) < 0.6
+    assert math.hypot(ladle.t[0] - 1.5, ladle.t[1] - 2.0) < 0.6
     # the grasp point stays where it was in the gripper frame
     np.testing.assert_allclose(sim.gripper_frame().local(sim.world.grasp_point("ladle", 1)), grasp_in_gripper,
                                atol=1e-9)

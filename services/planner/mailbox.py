@@ -1,0 +1,133 @@
+"""The executive's inputs: a thread-safe mailbox that bus callbacks fill and the executive reads.
+
+Bus callbacks run on Zenoh's threads; the executive runs in its own. Everything it
+listens to lands here: world state and events (mocap), robot feedback and state
+(bridge), motion replies (motion) and the services' liveliness. A step in progress
+waits on the feedback queue, and any world change puts a wake-up (``None``) in that
+queue too, so the step looks at the new world at once rather than on a poll.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from collections.abc import Callable
+
+from services.kernel import messages as m
+
+WATCHED_SERVICES = ("bridge", "motion")
+"""Services a step in progress needs: without the bridge the command is lost, without motion the
+executive cannot re-check a changed world, so the robot must not go on blind."""
+WAKE_BACKLOG = 4
+"""World-change wake-ups queued for a waiting step at most (it re-reads the latest world anyway)."""
+TERMINAL_FEEDBACK = ("succeeded", "failed", "refused", "stopped")
+
+
+class Mailbox:
+    """Everything the executive listens to, safe to fill from any thread."""
+
+    def __init__(self) -> None:
+        self.world: m.WorldState | None = None
+        self._world_cond = threading.Condition()
+        self.events: queue.Queue[m.WorldEvent] = queue.Queue()
+        self.feedback: queue.Queue[m.RobotFeedback | None] = queue.Queue()
+        """Robot feedback, and None when the world changed: a step in progress looks at it at once."""
+        self._replies: dict[str, m.MotionReply] = {}
+        self._replies_cond = threading.Condition()
+        self._alive_cond = threading.Condition()
+        self.alive: dict[str, bool] = {}
+        """Liveliness of every service by name, from its health token (a step watches WATCHED_SERVICES)."""
+        self._losses: dict[str, int] = {}
+        self._repeated: tuple[str, str] | None = None
+        self.collisions = 0
+        """Collisions the simulator reported (tamp/sim/collision); the episode status carries the count."""
+
+    # -- liveliness ---------------------------------------------------------------------
+
+    def on_liveliness(self, service: str, alive: bool) -> None:
+        with self._alive_cond:
+            if self.alive.get(service) and not alive:
+                self._losses[service] = self._losses.get(service, 0) + 1
+            self.alive[service] = alive
+            self._alive_cond.notify_all()
+        self._wake()
+
+    def wait_alive(self, service: str, timeout_s: float) -> bool:
+        with self._alive_cond:
+            return self._alive_cond.wait_for(lambda: self.alive.get(service, False), timeout_s)
+
+    def loss_counts(self) -> dict[str, int]:
+        """How often each watched service went away: a command in flight is lost with the bridge."""
+        with self._alive_cond:
+            return {s: self._losses.get(s, 0) for s in WATCHED_SERVICES}
+
+    # -- the world ------------------------------------------------------------------------
+
+    def on_world_state(self, msg: m.WorldState) -> None:
+        with self._world_cond:
+            # by time, not revision: a restarted mocap counts its revisions from 1 again
+            if self.world is None or msg.header.stamp_ns >= self.world.header.stamp_ns:
+                self.world = msg
+            self._world_cond.notify_all()
+        self._wake()
+
+    def on_world_event(self, msg: m.WorldEvent) -> None:
+        self.events.put(msg)
+        self._wake()
+
+    def wait_world(self, timeout_s: float,
+                   predicate: Callable[[m.WorldState], bool] = lambda w: True) -> m.WorldState | None:
+        """The latest world state once ``predicate`` holds for it (None on timeout)."""
+        with self._world_cond:
+            ok = self._world_cond.wait_for(lambda: self.world is not None and predicate(self.world), timeout_s)
+            return self.world if ok else None
+
+    def next_event(self) -> m.WorldEvent | None:
+        """The oldest queued world event, or None."""
+        try:
+            return self.events.get_nowait()
+        except queue.Empty:
+            return None
+
+    def drain_events(self) -> None:
+        while self.next_event() is not None:
+            pass
+
+    def _wake(self) -> None:
+        """Tell a waiting step the world changed (a few pending wake-ups are as good as many)."""
+        if self.feedback.qsize() < WAKE_BACKLOG:
+            self.feedback.put(None)
+
+    # -- the robot and motion ---------------------------------------------------------
+
+    def on_collision(self, msg: m.Collision) -> None:
+        self.collisions += 1
+
+    def on_feedback(self, msg: m.RobotFeedback) -> None:
+        self.feedback.put(msg)
+
+    def on_robot_state(self, msg: m.RobotState) -> None:
+        """The bridge repeats its latest feedback in every state: recovers one lost in a network outage."""
+        last = msg.last_feedback
+        if last is not None and last.status in TERMINAL_FEEDBACK:
+            key = (last.command_id, last.status)
+            if key != self._repeated:
+                self._repeated = key
+                self.feedback.put(last)
+
+    def next_feedback(self, timeout_s: float) -> m.RobotFeedback | None:
+        """The next feedback, or None when the world changed or ``timeout_s`` passed quietly."""
+        try:
+            return self.feedback.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def on_motion_reply(self, msg: m.MotionReply) -> None:
+        with self._replies_cond:
+            self._replies[msg.request_id] = msg
+            self._replies_cond.notify_all()
+
+    def wait_reply(self, request_id: str, timeout_s: float) -> m.MotionReply | None:
+        with self._replies_cond:
+            ok = self._replies_cond.wait_for(lambda: request_id in self._replies, timeout_s)
+            return self._replies.pop(request_id) if ok else None

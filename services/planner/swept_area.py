@@ -1,0 +1,114 @@
+"""The floor area the robot covers while a step's trajectory runs, and the bodies that come into it.
+
+The executive watches it during a step (issue 15, "obstacles in the path"): a body that
+enters the area the rest of the trajectory sweeps stops the robot and causes a replan,
+whatever the body is, not only the plan's objects. The area is the robot seen from
+above (the base's footprint and the tucked arm's) at every pose along the base path,
+and with the arm at its farthest extension at the end: conservative in height, so a
+body under the arm counts too. What already lay in the area when the step began (the
+table the arm reaches over, the object it reaches for) was the motion planner's to
+judge, and is left to it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+import shapely.affinity
+from shapely.geometry.base import BaseGeometry
+
+from services.kernel import messages as m
+from services.kernel import stretch as st
+from services.kernel.pose import transform_point
+from services.kernel.scene import SceneObject
+
+STEP_M = 0.05
+"""Spacing of the poses sampled along a drive."""
+TURN_STEP_RAD = math.radians(10.0)
+"""Spacing of the headings sampled along a turn in place."""
+MARGIN_M = 0.05
+"""Slack around the sweep: mocap noise, and the controller's thresholds around each waypoint."""
+
+
+def _robot_outline(base: m.BaseState, extension_m: float) -> shapely.Polygon:
+    """The robot seen from above at one pose: the base's footprint and the arm out to ``extension_m``."""
+    x0, x1 = st.BASE_FOOTPRINT_X_M
+    y0, y1 = st.BASE_FOOTPRINT_Y_M
+    ax0, ax1 = min(st.ARM_TUBE_X_M[0], st.GRIPPER_BOX_X_M[0]), max(st.ARM_TUBE_X_M[1], st.GRIPPER_BOX_X_M[1])
+    reach = st.GRIPPER_BOX_Y_M[1] + max(extension_m, 0.0)
+    base_box = shapely.box(x0, y0, x1, y1)
+    arm_box = shapely.box(ax0, -reach, ax1, -st.ARM_TUBE_BACK_Y_M)
+    c, s = math.cos(base.theta), math.sin(base.theta)
+    return shapely.affinity.affine_transform(base_box.union(arm_box), [c, -s, s, c, base.x, base.y])
+
+
+def _poses(start: m.BaseState, waypoints: list[tuple[float, float, float]]) -> list[m.BaseState]:
+    """The poses the base passes, as the bridge drives a trajectory: at each next waypoint it turns in
+    place to face it and drives straight; at the last it turns to the last heading."""
+    poses = [start]
+    x, y, theta = start.x, start.y, start.theta
+
+    def turn_to(heading: float) -> None:
+        nonlocal theta
+        turn = math.atan2(math.sin(heading - theta), math.cos(heading - theta))
+        n = max(1, math.ceil(abs(turn) / TURN_STEP_RAD))
+        poses.extend(m.BaseState(x, y, theta + turn * k / n) for k in range(1, n + 1))
+        theta = heading
+
+    for wx, wy, _ in waypoints:
+        distance = math.hypot(wx - x, wy - y)
+        if distance <= 1e-6:
+            continue
+        turn_to(math.atan2(wy - y, wx - x))
+        n = max(1, math.ceil(distance / STEP_M))
+        poses.extend(m.BaseState(x + (wx - x) * k / n, y + (wy - y) * k / n, theta) for k in range(1, n + 1))
+        x, y = wx, wy
+    if waypoints:
+        turn_to(waypoints[-1][2])
+    return poses
+
+
+class Sweep:
+    """The robot's outlines along one step's trajectory, in order, and how far along the robot is."""
+
+    def __init__(self, start: m.BaseState, arm: m.ArmState, trajectory: m.Trajectory) -> None:
+        drive_ext = max([arm.extension_m, *(d for _, d in trajectory.pre_arm)])
+        self.poses = _poses(start, [tuple(w) for w in trajectory.base[1:]]) if trajectory.base else [start]
+        end_ext = max([drive_ext if not trajectory.arm else arm.extension_m, *(d for _, d in trajectory.arm)])
+        self.outlines = [_robot_outline(pose, drive_ext).buffer(MARGIN_M) for pose in self.poses]
+        self.outlines.append(_robot_outline(self.poses[-1], end_ext).buffer(MARGIN_M))
+        self._done = 0
+
+    def area(self) -> BaseGeometry:
+        """The whole area the step sweeps."""
+        return shapely.unary_union(self.outlines)
+
+    def rest(self, robot: m.BaseState) -> list[shapely.Polygon]:
+        """The outlines still ahead of the robot (it never goes back along its own path)."""
+        ahead = range(self._done, len(self.poses))
+        nearest = min(ahead, key=lambda k: math.hypot(self.poses[k].x - robot.x, self.poses[k].y - robot.y)
+                      + 0.1 * abs(math.atan2(math.sin(self.poses[k].theta - robot.theta),
+                                             math.cos(self.poses[k].theta - robot.theta))))
+        self._done = nearest
+        return self.outlines[nearest:]
+
+    def bodies_entering(self, robot: m.BaseState, footprints: dict[str, shapely.Polygon]) -> list[str]:
+        """The bodies (by name, sorted) whose footprint meets what the rest of the trajectory sweeps."""
+        rest = self.rest(robot)
+        return sorted(name for name, foot in footprints.items() if any(o.intersects(foot) for o in rest))
+
+
+def body_footprint(obj: SceneObject, pose: m.Pose) -> shapely.Polygon:
+    """An object's box seen from above at a pose (its eight corners, projected)."""
+    p = obj.properties
+    corners = [(sx * p.length / 2, sy * p.width / 2, z) for sx in (-1, 1) for sy in (-1, 1) for z in (0.0, p.height)]
+    xy = np.array([transform_point(pose, c)[:2] for c in corners])
+    return shapely.MultiPoint(xy).convex_hull.buffer(1e-3)
+
+
+def footprints(objects: dict[str, SceneObject], world: m.WorldState, ignore: set[str]) -> dict[str, shapely.Polygon]:
+    """The footprint of every body the world state shows, but those in ``ignore``."""
+    return {o.name: body_footprint(objects[o.name], o.pose) for o in world.objects
+            if o.name in objects and o.name not in ignore}

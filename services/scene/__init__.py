@@ -1,1 +1,0 @@
-"""The scene file: data model (model), goal literals (goal), loading and validation (load), JSON Schema."""

@@ -1,0 +1,27 @@
+"""What the test tiers share: how many examples a property test draws, and the shipped-episode group.
+
+`make test` (CI) runs every test with every example. `make test-fast`, the edit-test loop, runs the unit and
+property tests (not the integration tier) with TAMP_TEST_TIER=fast: each property test draws a fifth of its
+examples (at least 3), so the tier stays under a minute on two cores; the full count runs before a merge.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+FAST = os.environ.get("TAMP_TEST_TIER") == "fast"
+"""True under `make test-fast`."""
+
+FAST_DEFAULT_EXAMPLES = 20
+"""max_examples of a property test that sets none, under `make test-fast` (Hypothesis's default is 100)."""
+
+SHIPPED = pytest.mark.xdist_group("shipped")
+"""The mark of a test that reads the ``shipped_episode`` fixture (tests/conftest.py): pytest-xdist's
+``--dist loadgroup`` keeps them on the one worker that holds the episodes, so each runs once."""
+
+
+def examples(n: int) -> int:
+    """``n``, or under `make test-fast` a fifth of it (at least 3): a property test's max_examples."""
+    return max(3, n // 5) if FAST else n
