@@ -144,11 +144,12 @@ def _base_box(
 
 
 def robot_queries(
-    base: BaseState, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0
+    base: BaseState, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0,
+    clearance_m: float = ARM_CLEARANCE_M,
 ) -> list[Query]:
     """Swept volumes of the arm tube and the gripper moving from (lift, ext) a to b
-    (or, with forward_m, held at a while the base drives forward_m along its +x)."""
-    c = ARM_CLEARANCE_M
+    (or, with forward_m, held at a while the base drives forward_m along its +x), bloated by clearance_m."""
+    c = clearance_m
     f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
     d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
@@ -195,16 +196,21 @@ def segment_hit(
     carried: Carried | None,
     exclude: frozenset[str],
     tip_only: str | None = None,
+    unbloated: frozenset[str] = frozenset(),
 ) -> str | None:
     """The obstacle the arm (and held tool) hits moving from a to b, or None.
 
     tip_only: an obstacle the held tool may overlap except at its tip (the container it
     dips into: a real tool enters tilted; we hold it rigid, so only its tip is checked).
+    unbloated: obstacles the arm is checked against without ARM_CLEARANCE_M (see margin_contacts).
     """
     hits = []
-    hit = world.first_hit(robot_queries(base, a, b), exclude)
+    hit = world.first_hit(robot_queries(base, a, b), exclude | unbloated)
     if hit:
         hits.append(hit)
+    for name in sorted(unbloated - exclude):
+        if world.first_hit(robot_queries(base, a, b, clearance_m=0.0), only=name):
+            hits.append(name)
     if carried is not None:
         tool = tool_query(base, carried, a, b)
         tool_exclude = exclude | {carried.name} | ({tip_only} if tip_only else set())
@@ -218,6 +224,25 @@ def segment_hit(
             if hit:
                 hits.append(hit)
     return min(hits) if hits else None
+
+
+def margin_contacts(
+    world: CollisionWorld, base: BaseState, arm: tuple[float, float], exclude: frozenset[str]
+) -> frozenset[str]:
+    """Obstacles the arm at rest at ``arm`` is within ARM_CLEARANCE_M of, but does not touch.
+
+    A planned configuration keeps the margin; a measured one may not: the base controller stops
+    within its heading threshold (0.03 rad), which moves a gripper 0.6 m out by up to 2 cm, so
+    a gripper lowered next to a pot's wall can end a few millimetres inside the margin. Checked
+    with the margin, every way out of that pose "hits" the pot, and the robot could never leave
+    a pose it was sent to. Moves out of such a pose are checked against these obstacles without
+    the margin: still against the arm's real volume, so an arm truly in contact stays stuck.
+    """
+    found: set[str] = set()
+    while hit := world.first_hit(robot_queries(base, arm, arm), exclude | found):
+        found.add(hit)
+    touching = {name for name in found if world.first_hit(robot_queries(base, arm, arm, clearance_m=0.0), only=name)}
+    return frozenset(found - touching)
 
 
 def _dedupe(points: list[tuple[float, float]], start: tuple[float, float]) -> list[tuple[float, float]]:
@@ -361,6 +386,7 @@ def retract_waypoints(
         )
     first_hit = ""
     rise_from = (min(z0 + unchecked_rise_m, z_r), d0)
+    unbloated = margin_contacts(collision_world, base, rise_from, exclude | rise_exclude)
     while z_r <= st.LIFT_MAX_M + 1e-9:
         hit = segment_hit(collision_world, base, (z_r, d0), (z_r, d_safe), carried, exclude) or segment_hit(
             collision_world,
@@ -370,6 +396,7 @@ def retract_waypoints(
             carried,
             exclude | rise_exclude,
             tip_only=rise_tip_only,
+            unbloated=unbloated,
         )
         if hit is None:
             return ArmResult(True, _dedupe([(z_r, d0), (z_r, d_safe)], (z0, d0)), "", base.theta)
