@@ -270,6 +270,8 @@ class MotionReply(Message):
     samples: list[tuple[float, float, float]] = msgspec.field(default_factory=list)
     duration_s: float = 0.0
     """How long the robot takes for the trajectory at the scene's speed profile (0 when infeasible)."""
+    moved: list[ObjectState] = msgspec.field(default_factory=list)
+    """Objects the motion moves other than the held one, at their end poses (what a push slides)."""
 
 
 # --- robot ----------------------------------------------------------------

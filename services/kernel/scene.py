@@ -136,6 +136,8 @@ class SceneObject(Struct):
     shape: Shape = "box"
     affordances: list[Affordance] = msgspec.field(default_factory=list)
     can_carry: bool | None = None
+    pushable: bool | None = None
+    """Whether a tool may push it along its support (None: any carryable object may be pushed)."""
 
 
 class Deadline(Struct):
@@ -171,6 +173,10 @@ class SimFaults(Struct):
     align_error_rad: float = 0.0
     position_error_m: float = 0.0
     rotation_drift_m_per_rad: float = 0.0
+    push_slip: float = 0.0
+    """Push noise: the pushed object slides up to this fraction less than the tip pushes it (0..1)."""
+    push_angle_error_rad: float = 0.0
+    """Push noise: the pushed object slides up to this far off the push direction."""
     seed: int = 0
 
 

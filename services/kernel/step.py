@@ -7,6 +7,8 @@ The paper's four skills and the affordance actions, with their argument orders:
 - ``grip OBJ loc`` / ``ungrip OBJ``.
 - ``do_A RECV rl SEND sl``: RECV (held, or the robot at it) takes affordance A from SEND.
 - ``cease_A SEND sl RECV rl``: SEND gives A to RECV.
+- ``push TOOL tl OBJ``: the held TOOL (at its ``push`` location tl) slides OBJ along the surface it
+  rests on until OBJ can be reached (beyond the paper: an action whose outcome is not fixed).
 
 ``str(step)`` is the text form ("move ladle loc1 pot loc1"), which is what PDDL, the
 logs and people read; on the bus a step travels as that text and is parsed again on
@@ -22,9 +24,12 @@ from typing import Literal
 from services.kernel.errors import StepError
 from services.kernel.scene import IDLE
 
-Kind = Literal["gofromto", "move", "grip", "ungrip", "do", "cease"]
+Kind = Literal["gofromto", "move", "grip", "ungrip", "do", "cease", "push"]
 
-ARITY: dict[str, int] = {"gofromto": 4, "move": 4, "grip": 2, "ungrip": 1, "do": 4, "cease": 4}
+ARITY: dict[str, int] = {"gofromto": 4, "move": 4, "grip": 2, "ungrip": 1, "do": 4, "cease": 4, "push": 3}
+PUSH = "push"
+"""The affordance name of a tool that pushes (its manipulation's EE is the pushing tip); it has a push
+step, not do_/cease_ actions."""
 
 _NAME = re.compile(r"^[a-z][a-z0-9_\-]*$")
 _LOC = re.compile(r"^loc([1-9][0-9]*)$")
@@ -103,7 +108,7 @@ class Step:
                 if not _AFFORDANCE.match(affordance):
                     raise StepError(text, f"{affordance!r} is not an affordance name")
         if kind not in ARITY:
-            raise StepError(text, f"unknown action {action!r} (gofromto, move, grip, ungrip, do_*, cease_*)")
+            raise StepError(text, f"unknown action {action!r} (gofromto, move, grip, ungrip, do_*, cease_*, push)")
         if len(args) != ARITY[kind]:
             raise StepError(text, f"{action} takes {ARITY[kind]} argument(s), got {len(args)}")
         for i, arg in enumerate(args):  # objects and locations alternate: OBJ loc OBJ loc
@@ -139,8 +144,8 @@ class Step:
 
     @property
     def target(self) -> str | None:
-        """The second object of a four-argument step: where gofromto/move go, do/cease's other object."""
-        return self.args[2] if len(self.args) == 4 else None
+        """The second object: where gofromto/move go, do/cease's other object, what a push pushes."""
+        return self.args[2] if len(self.args) >= 3 else None
 
     @property
     def target_loc(self) -> str | None:
@@ -164,6 +169,10 @@ class Step:
     def handles(self, obj: str) -> bool:
         """Whether the step picks up or puts down ``obj`` (which then moves, as it should)."""
         return self.kind in ("grip", "ungrip") and self.subject == obj
+
+    def pushes(self, obj: str) -> bool:
+        """Whether the step slides ``obj`` (which then moves, as it should)."""
+        return self.kind == "push" and self.args[2] == obj
 
 
 def parse_plan(texts: list[str]) -> list[Step]:

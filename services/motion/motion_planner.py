@@ -71,6 +71,7 @@ def plan_motion(request: MotionRequest) -> MotionReply:
         request=request,
         samples=_rounded(motion.samples),
         duration_s=round(trajectory_duration_s(snap.base, request.world.arm, trajectory, profile), 3),
+        moved=motion.moved,
     )
 
 

@@ -21,13 +21,16 @@ so any interpolation between two waypoints is collision-free.
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
 from services.kernel import stretch as st
 from services.kernel.errors import StepInfeasible
 from services.kernel.messages import Trajectory
+from services.kernel.push import is_push_tool
 from services.kernel.step import IDLE, Step
 from services.motion.arm import retract_waypoints, tip_world
 from services.motion.navigation import navigate_and_reach
+from services.motion.push import push
 from services.motion.snapshot import Motion, Snapshot
 from services.motion.target import Target, above_target, tip_target
 
@@ -37,6 +40,8 @@ IN_REGION_TOL_M = 0.01
 """How far outside a container's open volume the tip of a do / cease may be (rounding, mocap noise)."""
 GRIP_LIFT_M = 0.02
 """How far a grasped object is lifted before the arm retracts."""
+LAY_DOWN_DROP_M = 0.03
+"""How far above a surface a push tool may be let go of (it then lies on that surface)."""
 
 
 def gofromto(snap: Snapshot, step: Step) -> Motion:
@@ -115,6 +120,8 @@ def ungrip(snap: Snapshot, step: Step) -> Motion:
     snap.geom(name)
     if snap.held != name:
         raise StepInfeasible("bad_step", f"ungrip {name} but the robot holds {snap.held or 'nothing'}", name)
+    if is_push_tool(snap.geom(name).obj) and snap.container_of_tip(snap.carried()) is None:
+        laid_down(snap, name)
     res = retract_waypoints(snap.base, snap.arm, snap.derived.collision, min_rise_m=GRIP_LIFT_M,
                             rise_exclude=frozenset({name}))
     if not res.reachable:
@@ -122,6 +129,20 @@ def ungrip(snap: Snapshot, step: Step) -> Motion:
     end_arm = res.waypoints[-1] if res.waypoints else snap.arm
     return Motion(Trajectory(arm=list(res.waypoints), gripper_m=st.GRIPPER_MAX_M, gripper_first=True),
                   snap.base, end_arm, st.GRIPPER_MAX_M)
+
+
+def laid_down(snap: Snapshot, name: str) -> None:
+    """A push tool let go of outside a container must come to rest: a surface just below it (the
+    simulator drops a released object onto the highest surface under its origin)."""
+    geom = snap.geom(name)
+    origin = shapely.Point(float(geom.transform[0, 3]), float(geom.transform[1, 3]))
+    bottom = geom.bottom_z()
+    below = [other.top_z() for other_name, other in snap.derived.geoms.items()
+             if other_name != name and not other.is_container and other.top_z() <= bottom + LAY_DOWN_DROP_M
+             and other.footprint().covers(origin)]
+    surface = max(below, default=0.0)
+    if bottom - surface > LAY_DOWN_DROP_M:
+        raise StepInfeasible("ungrip", f"letting go of {name} here drops it {bottom - surface:.2f} m", name)
 
 
 def transfer(snap: Snapshot, step: Step) -> Motion:
@@ -143,7 +164,8 @@ def transfer(snap: Snapshot, step: Step) -> Motion:
     return Motion(Trajectory(arm=[hold, hold]), snap.base, snap.arm, snap.gripper_m)
 
 
-PRIMITIVES = {"gofromto": gofromto, "move": move, "grip": grip, "ungrip": ungrip, "do": transfer, "cease": transfer}
+PRIMITIVES = {"gofromto": gofromto, "move": move, "grip": grip, "ungrip": ungrip, "do": transfer, "cease": transfer,
+              "push": push}
 """The primitive of each step kind: the skill set the task planner's actions map to."""
 
 

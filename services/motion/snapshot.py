@@ -16,7 +16,7 @@ import shapely
 
 from services.kernel import stretch as st
 from services.kernel.errors import StepInfeasible, WorldError
-from services.kernel.messages import BaseState, MotionRequest, Trajectory
+from services.kernel.messages import BaseState, MotionRequest, ObjectState, Trajectory
 from services.kernel.scene_loader import derive_can_carry
 from services.kernel.step import loc_index, loc_name
 from services.motion.arm import Carried, tip_world
@@ -37,6 +37,8 @@ class Motion:
     end_arm: tuple[float, float]
     gripper_m: float
     samples: list[tuple[float, float, float]] = field(default_factory=list)
+    moved: list[ObjectState] = field(default_factory=list)
+    """Objects the motion slides (a push), at their end poses."""
 
 
 class Snapshot:

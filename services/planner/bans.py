@@ -10,12 +10,19 @@
   pose reaches it, the arm cannot get to it) fails from anywhere, so every gofromto to that
   target location is banned (``banned_reach``); one that failed leaving (the arm could not
   retract before driving, no base path from where the robot stands) bans that gofromto only.
+- Pushing (:func:`unreachable_fact`): in a scene with a push tool, a step that fails because
+  no base pose reaches a pushable object (stage ``base_pose``) does not ban the step; it
+  tells the planner the object is ``unreachable``, so the next plan either uses something
+  else or pushes the object within reach first. The object is unreachable where it is now,
+  so the fact holds from the start of the plan.
 """
 
 from __future__ import annotations
 
 from services.kernel.messages import MotionReply
-from services.kernel.scene import IDLE
+from services.kernel.push import is_pushable, push_tools
+from services.kernel.scene import IDLE, Scene
+from services.kernel.scene_loader import derive_can_carry
 from services.kernel.step import Step
 from services.planner.pddl import Ban
 from services.planner.sim_state import SimState
@@ -53,3 +60,27 @@ def action_ban(step: Step, reply: MotionReply, sim: SimState) -> Ban:
 def describe_ban(ban: Ban) -> str:
     """A ban as people read it, e.g. "banned_move(ladle,loc1,spoon,loc1)"."""
     return f"{ban[0]}({','.join(ban[1:])})"
+
+
+REACH_STEPS = frozenset({"gofromto", "grip", "move"})
+"""Step kinds whose base_pose failure means the robot cannot get to their target object."""
+
+
+def unreachable_fact(step: Step, reply: MotionReply, scene: Scene, plan: list[Step], failed: int) -> Ban | None:
+    """("unreachable", OBJ) when ``step`` failed for want of a base pose reaching a pushable OBJ, else None.
+
+    Not when the plan already pushed OBJ before the step (the push promised a reach it did not
+    give: the ordinary ban applies) or when the scene has no push tool.
+    """
+    if reply.stage != "base_pose" or step.kind not in REACH_STEPS or not push_tools(scene):
+        return None
+    obj = step.subject if step.kind == "grip" else step.target
+    if obj is None or obj == IDLE or any(s.pushes(obj) for s in plan[:failed]):
+        return None
+    try:
+        spec = scene.object(obj)
+    except KeyError:
+        return None
+    if not is_pushable(spec, bool(derive_can_carry(scene).get(obj))):
+        return None
+    return ("unreachable", obj)

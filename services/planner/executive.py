@@ -287,7 +287,12 @@ class Executive:
         why = expected_after(step, observed)
         if why and self.inputs.wait_world(self.t.effect_s, lambda w: not expected_after(step, w)) is None:
             return Replan(f"effect of '{step}' not observed: {why}")
-        return self._deadlines_after(index, scene)
+        ending = self._deadlines_after(index, scene)
+        if ending is None and step.kind == "push":
+            # a push has no fixed outcome: whether the object is now within reach is for the motion check
+            # to say from where mocap shows it (push again, or go on), so the rest is planned anew
+            return Replan(f"pushed {step.args[2]}: planning from where it lies")
+        return ending
 
     def _succeeded(self) -> EpisodeEnd:
         """The goal holds: the episode succeeded, unless a deadline's literal never held on the way."""

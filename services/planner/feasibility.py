@@ -33,7 +33,7 @@ import msgspec
 from services.kernel.messages import MotionReply, MotionRequest, MotionWorld, PlanIteration
 from services.kernel.scene import Scene
 from services.kernel.step import Step
-from services.planner.bans import DEADLINE_STAGE, action_ban, describe_ban, failing_pair
+from services.planner.bans import DEADLINE_STAGE, action_ban, describe_ban, failing_pair, unreachable_fact
 from services.planner.deadlines import DeadlineResult, deadline_results
 from services.planner.pddl import domain_pddl, problem_pddl
 from services.planner.sim_state import SimState
@@ -220,6 +220,7 @@ class _SolverLoop(_Loop):
             if failed is None:
                 self.record(solved.plan, None, None, None)
                 return self.result("solved", solved.plan, solved.cost, replies)
+            self.plan, self.failed, self.added = solved.plan, failed, added
             constraint = self.constraint(solved.plan[failed], replies[-1], sim)
             self.record(solved.plan, failed, replies[-1], self.shown(constraint))
             if constraint in added or self.given(constraint):
@@ -259,6 +260,9 @@ class _ActionLoop(_SolverLoop):
         return self.planner.plan_from_state(self.scene, self.state, banned=added)
 
     def constraint(self, step: Step, reply: MotionReply, sim: SimState) -> tuple[str, ...]:
+        fact = unreachable_fact(step, reply, self.scene, self.plan, self.failed)
+        if fact is not None and fact not in self.added:
+            return fact
         return action_ban(step, reply, sim)
 
     def shown(self, constraint: tuple[str, ...]) -> list[str]:

@@ -38,6 +38,14 @@ Physically sensible steps (see :mod:`services.planner.resting`):
   container next needs a ``gofromto`` to its own grasp point.
 - ``gofromto`` goes only to an ``approachable`` object: one the robot can carry
   (to grasp it) or a container (above it).
+
+Pushing (beyond the paper, :mod:`services.kernel.push`): a tool with a ``push`` affordance
+has the action ``push ?t ?tl ?o`` instead of ``do_push``/``cease_push``. It needs
+``(unreachable ?o)``, a fact the feasibility loop adds when the motion check finds no base
+pose that reaches ?o, and ``(pushable ?o)``; its effect is that ?o is reachable again.
+``gofromto``, ``grip`` and ``move`` never go to an unreachable object. A push tool may be
+laid down where it is (``(lays_down ?o)``: ungrip without a container under its tip);
+the motion check makes sure it comes to rest on a surface.
 """
 
 from __future__ import annotations
@@ -46,9 +54,10 @@ import re
 from collections.abc import Iterable
 
 from services.kernel.goal import parse_goal
+from services.kernel.push import is_pushable, push_tools
 from services.kernel.scene import IDLE, Scene
 from services.kernel.scene_loader import derive_can_carry
-from services.kernel.step import loc_name
+from services.kernel.step import PUSH, loc_name
 from services.planner import step_deadlines as deadlines
 from services.planner.resting import approachable, receives
 from services.planner.symbolic_state import SymbolicState, initial_state
@@ -69,18 +78,21 @@ def planning_objects(scene: Scene) -> list[str]:
     return sorted(obj.name for obj in scene.objects if obj.affordances)
 
 
-def relevant_objects(scene: Scene, state: SymbolicState) -> list[str]:
+def relevant_objects(scene: Scene, state: SymbolicState, unreachable: bool = False) -> list[str]:
     """Planning objects that can matter for the goal, sorted.
 
     Steps only change has_<a> facts of the affordance a they name, so an object
     none of whose affordances the goal (or a deadline) mentions can only add steps to a plan -
     unless the goal names it, or the robot is at it or holds it. Dropping the
     others keeps every optimal plan and shrinks grounding (quadratic in objects).
+    unreachable: some object is unreachable, so the push tools matter too.
     """
     texts = [*scene.task.goal, *(d.literal for d in scene.task.constraints.within)]
     kinds = {lit.affordance for lit in (parse_goal(t) for t in texts) if lit.affordance}
     named = {arg for t in texts for arg in parse_goal(t).args}
     keep = named | {state.at[0]} | ({state.held, state.tip_at} - {None} if state.held else set())
+    if unreachable:  # a push may be what makes one of them reachable
+        kinds.add(PUSH)
     return sorted(
         obj.name for obj in scene.objects
         if obj.affordances and (obj.name in keep or any(a.name in kinds for a in obj.affordances))
@@ -112,14 +124,22 @@ def domain_pddl(scene: Scene) -> str:
         "(banned_move ?h - obj ?hl - loc ?d - obj ?dl - loc)",
         "(banned_ungrip ?o - obj ?c - obj)",
     ]
+    pushing = PUSH in affs
+    if pushing:
+        preds += ["(unreachable ?o - obj)", "(pushable ?o - obj)", "(lays_down ?o - obj)",
+                  "(banned_push ?t - obj ?tl - loc ?o - obj)"]
     for a in affs:
         preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)",
                   f"(banned_do_{a} ?r - obj ?rl - loc ?s - obj ?sl - loc)",
                   f"(banned_cease_{a} ?s - obj ?sl - loc ?r - obj ?rl - loc)"]
     preds += deadlines.domain_predicates(scene)
-    actions = [_GOFROMTO, _MOVE, _GRIP, _UNGRIP]
+    actions = [_GOFROMTO, _MOVE, _GRIP, _UNGRIP] if not pushing else [_with_push(a) for a in
+                                                                       (_GOFROMTO, _MOVE, _GRIP, _UNGRIP)]
     for a in affs:
-        actions += [_do_action(a), _cease_action(a)]
+        if a != PUSH:
+            actions += [_do_action(a), _cease_action(a)]
+    if pushing:
+        actions.append(_PUSH)
     counted = bool(deadlines.step_deadlines(scene))
     if counted:
         actions = [deadlines.with_counter(a) for a in actions] + deadlines.bookkeeping_actions(scene)
@@ -170,6 +190,30 @@ _UNGRIP = f"""  (:action ungrip
                  (not (held_at ?o ?l)) {_COST}))"""
 
 
+_PUSH = f"""  (:action push
+    :parameters (?t - obj ?tl - loc ?o - obj)
+    :precondition (and (gripped ?t) (held_at ?t ?tl) (loc_push ?t ?tl) (unreachable ?o) (pushable ?o)
+                       (not (banned_push ?t ?tl ?o)))
+    :effect (and (not (unreachable ?o)) (forall (?x - obj ?xl - loc) (not (at ?x ?xl))) (at ?t ?tl)
+                 (not (releasable)) {_COST}))"""
+
+_NOT_UNREACHABLE = {
+    "(:action gofromto": ("(approachable ?to)", "(approachable ?to) (not (unreachable ?to))"),
+    "(:action move": ("(has_loc ?to ?tl)", "(has_loc ?to ?tl) (not (unreachable ?to))"),
+    "(:action grip": ("(can_carry ?o)", "(can_carry ?o) (not (unreachable ?o))"),
+    "(:action ungrip": ("(releasable))", "(or (releasable) (lays_down ?o)))"),
+}
+
+
+def _with_push(action: str) -> str:
+    """An action of a scene with push tools: no step goes to an unreachable object; push tools may be laid down."""
+    for head, (old, new) in _NOT_UNREACHABLE.items():
+        if head in action:
+            assert old in action, (head, old)
+            return action.replace(old, new, 1)
+    return action
+
+
 def _do_action(a: str) -> str:
     """Receiver ?r (held at ?rl) takes affordance a from sender ?s where the robot is."""
     return f"""  (:action do_{a}
@@ -201,7 +245,9 @@ def problem_facts(scene: Scene, state: SymbolicState | None = None,
     banned: banned_<kind> facts (the action mode's constraints).
     """
     state = state if state is not None else initial_state(scene)
-    objects = set(relevant_objects(scene, state) if prune else planning_objects(scene)) | {IDLE}
+    bans = {tuple(b) for b in banned}
+    unreachable = any(b[0] == "unreachable" for b in bans)
+    objects = set(relevant_objects(scene, state, unreachable) if prune else planning_objects(scene)) | {IDLE}
     can_carry = derive_can_carry(scene)
     facts: set[tuple[str, ...]] = {("has_loc", IDLE, loc_name(1)), ("at", *state.at)}
     for obj in scene.objects:
@@ -216,11 +262,14 @@ def problem_facts(scene: Scene, state: SymbolicState | None = None,
                 facts.add((f"able_{aff.name}", obj.name))
     facts |= {("receives", c, o) for c, o in receives(scene) if c in objects and o in objects}
     facts |= {("approachable", o) for o in approachable(scene) if o in objects}
+    if push_tools(scene):
+        facts |= {("lays_down", t.name) for t in push_tools(scene) if t.name in objects}
+        facts |= {("pushable", o.name) for o in scene.objects
+                  if o.name in objects and o.affordances and is_pushable(o, bool(can_carry.get(o.name)))}
     affs = set(affordance_names(scene))
     for obj, names in state.has.items():
         if obj in objects:
             facts.update((f"has_{a}", obj) for a in names if a in affs)
-    bans = {tuple(b) for b in banned}
     if state.held is not None:
         facts.update({("gripped", state.held), ("is_robot_carrying",)})
         if state.held_loc is not None:
@@ -243,7 +292,9 @@ def problem_pddl(scene: Scene, state: SymbolicState | None = None,
     banned: banned_<kind> facts (the action mode's constraints).
     """
     state = state if state is not None else initial_state(scene)
-    objects = relevant_objects(scene, state) if prune else planning_objects(scene)
+    banned = list(banned)
+    unreachable = any(b[0] == "unreachable" for b in banned)
+    objects = relevant_objects(scene, state, unreachable) if prune else planning_objects(scene)
     locs = [loc_name(k) for k in range(1, location_count(scene) + 1)]
     goal = [parse_goal(text).pddl() for text in scene.task.goal]
     lines = [

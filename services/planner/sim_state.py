@@ -104,6 +104,8 @@ class SimState:
                 self.robot = reply.end_robot
             if reply.end_arm is not None:
                 self.arm = reply.end_arm
+            for moved in reply.moved:  # what a push slid
+                self.poses[moved.name] = moved.pose
         if step.kind == "ungrip":
             self.grasp_position = self.grasp_rotation = None
         elif held is not None:

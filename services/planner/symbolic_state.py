@@ -99,6 +99,8 @@ class SymbolicState:
             if self.held is not None and self.held_loc is not None:
                 new.at = (self.held, self.held_loc)
             new.held = new.held_loc = new.tip_at = None
+        elif step.kind == "push":  # the tool stays in the gripper, back where it is held
+            new.at, new.tip_at = (args[0], args[1]), None
         elif step.kind == "do":
             new.has.setdefault(step.subject, set()).add(step.affordance)
             new.at = (args[0], args[1])

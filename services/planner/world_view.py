@@ -61,7 +61,8 @@ class PlanWatch:
         """Why the rest of the running trajectory is not clear ("" when it is): a body came into it."""
         if self.sweep is None:
             return ""
-        ignore = self.clear | {world.held or ""} | {name for name in step.objects if step.handles(name)}
+        ignore = self.clear | {world.held or ""} | {name for name in step.objects
+                                                     if step.handles(name) or step.pushes(name)}
         entering = self.sweep.bodies_entering(world.robot, footprints(self.objects, world, ignore))
         return f"path blocked by {entering[0]}" if entering else ""
 
@@ -73,8 +74,10 @@ class PlanWatch:
         """Whether a world event touches steps ``index``.. (the plan's own doings do not)."""
         if event.kind not in RELEVANT_EVENTS or event.object == held:
             return False
-        if event.kind == "moved" and index < len(self.plan) and self.plan[index].handles(event.object):
-            return False  # the object this grip/ungrip is handling moves because of it
+        running = self.plan[index] if index < len(self.plan) else None
+        if event.kind == "moved" and running is not None and (running.handles(event.object)
+                                                              or running.pushes(event.object)):
+            return False  # the object this grip/ungrip handles, or this push slides, moves because of it
         if event.kind == "fact_removed" and not event.detail.startswith("has_"):
             return False  # where the gripper is, what is inside what: consequences of our own steps
         return event.object in self.objects_from(index)
@@ -89,6 +92,7 @@ class PlanWatch:
         # objects this plan has picked up or put down by now move because of it (a plan made with the
         # tool in hand has no grip of it, but its ungrip drops it all the same)
         handled = {s.subject for s in done if s.kind in ("grip", "ungrip")} | {world.held}
+        handled |= {s.args[2] for s in done if s.kind == "push"}
         for name in sorted(self.objects_from(index)):
             if name in handled or name not in self.planned_at:
                 continue
