@@ -92,7 +92,8 @@ def result_to_json(result: FeasibilityResult, motion_checked: bool) -> dict[str,
             {"step": str(r.step), "pre_arm": [list(p) for p in r.trajectory.pre_arm],
              "base": [list(p) for p in r.trajectory.base], "arm": [list(p) for p in r.trajectory.arm],
              "gripper": r.trajectory.gripper_m, "gripper_first": r.trajectory.gripper_first,
-             "duration_s": r.duration_s}
+             "duration_s": r.duration_s,
+             **({"moved": {o.name: list(o.pose.position) for o in r.moved}} if r.moved else {})}
             for r in result.motions
         ],
         "motion_checked": motion_checked,

@@ -129,9 +129,10 @@ def domain_pddl(scene: Scene) -> str:
         preds += ["(unreachable ?o - obj)", "(pushable ?o - obj)", "(lays_down ?o - obj)",
                   "(banned_push ?t - obj ?tl - loc ?o - obj)"]
     for a in affs:
-        preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)",
-                  f"(banned_do_{a} ?r - obj ?rl - loc ?s - obj ?sl - loc)",
-                  f"(banned_cease_{a} ?s - obj ?sl - loc ?r - obj ?rl - loc)"]
+        preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)"]
+        if a != PUSH:
+            preds += [f"(banned_do_{a} ?r - obj ?rl - loc ?s - obj ?sl - loc)",
+                      f"(banned_cease_{a} ?s - obj ?sl - loc ?r - obj ?rl - loc)"]
     preds += deadlines.domain_predicates(scene)
     actions = [_GOFROMTO, _MOVE, _GRIP, _UNGRIP] if not pushing else [_with_push(a) for a in
                                                                        (_GOFROMTO, _MOVE, _GRIP, _UNGRIP)]
