@@ -43,6 +43,7 @@ from services.kernel.errors import TampError
 from services.kernel.scene_loader import load_scene
 from services.planner.feasibility import DEFAULT_MODE, MODES
 from services.robot_bridge.events import check_event_objects, parse_event
+from services.robot_bridge.service import load_faults
 
 TERMINAL_STATES = ("succeeded", "failed", "infeasible")
 _PRINT_LOCK = threading.Lock()
@@ -207,11 +208,12 @@ def service_argvs(args: argparse.Namespace, scene_path: str, scene_name: str, lo
     # the simulated world survives a bridge restart (--restart) through this checkpoint
     state = ["--state", str(bridge_state_path(log_path))]
     events = [item for ev in args.event for item in ("--event", ev)]
+    faults = ["--faults", args.faults] if getattr(args, "faults", None) else []
     return {
         "recorder": _tamp("record", "-o", str(log_path), "--scene-name", scene_name, *connect),
         "mocap": _tamp("mocap", "--source", "sim", "--scene", scene_path, *connect),
         "motion": _tamp("motion", *connect),
-        "bridge": _tamp("bridge", "--backend", "sim", "--scene", scene_path, *speed, *events, *state,
+        "bridge": _tamp("bridge", "--backend", "sim", "--scene", scene_path, *speed, *events, *faults, *state,
                         *connect),
         "planner": _tamp("planner", "--scene", scene_path, "--feasibility", args.feasibility, "--seed", str(args.seed),
                          *connect),
@@ -250,6 +252,8 @@ def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) 
         return run_with_profile(args.secure_dir, args.listen, lambda prof: run_episode(args, prof))
     scene = load_scene(args.scene)  # a bad scene or --event is an InputError: `tamp` prints it, exit 2
     check_event_objects([parse_event(text) for text in args.event], {o.name for o in scene.objects})
+    if getattr(args, "faults", None):
+        load_faults(args.faults)  # a bad file is an InputError, said before anything starts
     endpoint = profile.endpoint if profile else (args.listen or DEFAULT_ROUTER)
     if args.view and not args.view_save and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
         print("tamp up: --view: no display to open the Rerun viewer on; use --view-save OUT.rrd", file=sys.stderr)
@@ -435,6 +439,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--event", action="append", default=[], metavar="T:KIND:ARGS",
                     help="inject a world change at sim time T s: move:OBJ:x,y,z, remove:OBJ, spill:OBJ, "
                          "grip_fail:OBJ (repeatable)")
+    up.add_argument("--faults", metavar="FILE",
+                    help="JSON file of the simulated Stretch's failure modes, e.g. push noise "
+                         '{"push_slip": 0.5, "seed": 3} (overrides the scene\'s sim section)')
     up.add_argument("--feasibility", choices=MODES, default=DEFAULT_MODE,
                     help=f"feasibility feedback mode of the planner (default {DEFAULT_MODE})")
     up.add_argument("--seed", type=int, default=0, help="seed of the motion planner's sampling")

@@ -17,8 +17,10 @@ PUSH_TIP_RADIUS_M = 0.01
 """Radius of the pushing tip."""
 PUSH_HEIGHT_M = 0.02
 """Height of the tip above the surface the pushed object rests on (below any object's top)."""
-PUSH_STANDOFF_M = 0.01
-"""The gap between the tip and the object's side before the push starts, and after it ends."""
+PUSH_STANDOFF_M = 0.03
+"""The gap between the tip and the object's side before the push starts, and after it ends: more than the
+base's stopping error moves the tip sideways of its line (0.75 m out, 0.03 rad: 2 cm), so the lowered tip
+does not land on the object."""
 
 
 def push_tools(scene: Scene) -> list[SceneObject]:

@@ -146,8 +146,9 @@ class RobotContacts:
             self._boxes = None
         for obj, local in zip(entry.objects, entry.locals_, strict=True):
             obj.setTransform(fcl_transform(entry.solid.pose @ local))
-        if entry.where == "world":
-            self.world.update(entry.objects)
+        # the broad phase keeps each object's box from its last update: the held object moves with the
+        # robot's manager, and without this it would be checked where it was gripped
+        (self.world if entry.where == "world" else self.robot).update(entry.objects)
 
     def set_held(self, name: str | None) -> None:
         """The object in the gripper moves with the robot's parts (and is not checked against them)."""

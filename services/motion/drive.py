@@ -5,18 +5,37 @@ still reaches ~0.38 m from the base centre on its right (and a held tool further
 whatever height the lift is. A differential drive turns in place at each waypoint and
 drives straight between them facing the direction of travel, so in the base frame a
 drive is a translation along +x: the arm boxes and the held tool sweep exactly the
-boxes (hulls) stretched forward. Turns are checked every TURN_STEP_RAD.
+boxes (hulls) stretched forward. Turns are checked at steps small enough that the farthest
+point of the arm (or of the held tool) moves at most TURN_ARC_M between two checks: a fixed
+5 degrees let a stick reaching 0.75 m out sweep past a 3 cm ladle between checks (found by the
+simulator's contact judge, issue 19).
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from services.kernel import stretch as st
 from services.kernel.messages import BaseState
-from services.motion.arm import Carried, robot_queries, tool_query
+from services.motion.arm import ARM_CLEARANCE_M, Carried, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
+"""The largest step between two checks of a turn."""
+TURN_ARC_M = 2 * ARM_CLEARANCE_M
+"""How far the farthest point of the arm or held tool may move between two checks of a turn: an obstacle
+thinner than that (plus the arm boxes' bloat) could otherwise pass between them."""
+
+
+def reach_m(arm: tuple[float, float], carried: Carried | None) -> float:
+    """How far from the base centre the arm (gripper box) and the held tool reach at ``arm``."""
+    reach = math.hypot(max(abs(v) for v in st.GRIPPER_BOX_X_M), st.GRIPPER_BOX_Y_M[1] + arm[1])
+    if carried is not None:
+        verts = carried.vertices_m[:, :2] + st.gripper_in_base(arm[0], arm[1])[:2]
+        reach = max(reach, float(np.max(np.hypot(verts[:, 0], verts[:, 1]))))
+    return reach
 
 
 def _angle_diff(a: float, b: float) -> float:
@@ -56,7 +75,8 @@ def turn_hit(
 ) -> str | None:
     """The obstacle the arm (or held tool) hits turning in place from one heading to another, or None."""
     delta = _angle_diff(from_theta, to_theta)
-    n = max(1, math.ceil(abs(delta) / TURN_STEP_RAD))
+    step = min(TURN_STEP_RAD, TURN_ARC_M / max(reach_m(arm, carried), 1e-6))
+    n = max(1, math.ceil(abs(delta) / step))
     for i in range(n + 1):
         hit = _static_hit(world, BaseState(x, y, from_theta + delta * i / n), arm, carried, exclude)
         if hit:

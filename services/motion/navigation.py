@@ -36,8 +36,10 @@ import shapely
 from services.kernel import stretch as st
 from services.kernel.errors import StepInfeasible
 from services.kernel.messages import BaseState, Trajectory
+from services.kernel.push import is_push_tool
 from services.motion.arm import (
     ARM_CLEARANCE_M,
+    LIFT_OFF_M,
     ArmResult,
     Carried,
     arm_axis,
@@ -415,8 +417,12 @@ def pre_retract(snap: Snapshot, carried: Carried | None, exclude: frozenset[str]
     """Raise/retract at the current pose before driving (out of a container the tip is in)."""
     if snap.arm[1] <= st.RETRACTED_EXTENSION_M + 1e-6:
         return ArmResult(True, [], "", snap.base.theta)
+    # a push tool is lifted off what it touched (the object it pushed, measured a few mm into it), as a
+    # grasped object is lifted off its support: the first LIFT_OFF_M of the rise is not checked
+    lift_off = LIFT_OFF_M if carried is not None and is_push_tool(snap.geom(carried.name).obj) else 0.0
     res = retract_waypoints(snap.base, snap.arm, snap.derived.collision, carried=carried, exclude=exclude,
-                            rise_tip_only=snap.container_of_tip(carried))
+                            rise_tip_only=snap.container_of_tip(carried), min_rise_m=lift_off,
+                            unchecked_rise_m=lift_off)
     if not res.reachable:
         raise StepInfeasible("retract", f"cannot retract before driving: {res.reason}", res.obstacle)
     return res

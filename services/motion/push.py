@@ -4,8 +4,9 @@
 (:mod:`services.kernel.push`). There are infinitely many pushes; this samples a few and
 checks each:
 
-- **Where to.** Directions around OBJ (PUSH_DIRECTIONS of them), the one pointing at the
-  drivable floor first, and distances (PUSH_DISTANCES_M), shortest first. OBJ must end
+- **Where to.** Square on one of OBJ's four sides, at its middle (a push at a slant slides along the
+  side, one off the middle turns the object), wide sides first and then the direction nearest the
+  drivable floor; and a distance (PUSH_DISTANCES_M), shortest first. OBJ must end
   fully on the surface it rests on (SUPPORT_MARGIN_M inside its edge), its swept
   footprint clear of every body that stands on or above that surface, and its grasp point
   reachable by the open gripper from a free base pose: Algorithm 1 on the world after the
@@ -16,7 +17,8 @@ checks each:
   PUSH_HEIGHT_M above the surface) by Algorithm 1 itself (retract, drive, rise, extend,
   lower: every segment checked, OBJ an obstacle like any other). Then the arm extends
   (the push goes away from the base) or retracts (it rakes OBJ towards the base) by the
-  standoff plus the distance, and backs off by the standoff. While the tip pushes, OBJ
+  standoff plus the distance, and goes back to where it started: however short the object ended (a
+  push has no fixed outcome), the tool is then laid down clear of it. While the tip pushes, OBJ
   moves rigidly with the tool, so the robot and the tool are checked against everything
   but OBJ, and OBJ's sweep against everything but its support.
 
@@ -47,8 +49,9 @@ from services.motion.snapshot import Motion, Snapshot
 from services.motion.target import Target
 from services.motion.world_model import cached_world
 
-PUSH_DIRECTIONS = 16
-"""Directions of push tried around the object (every 22.5 degrees)."""
+MIN_SIDE_M = 0.08
+"""A side narrower than this is pushed only when no wider one can be: the base stops up to 2 cm off,
+so the tip may miss a narrow end or only graze its corner."""
 PUSH_DISTANCES_M = (0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
 """Distances of push tried, shortest first: the smallest push that makes the object reachable."""
 EXTENSIONS = 5
@@ -59,7 +62,10 @@ REST_TOLERANCE_M = 0.02
 """A box whose top is this close to the object's bottom is the surface it rests (and slides) on."""
 HEADING_TOL_RAD = math.radians(1.0)
 """How far the heading Algorithm 1 solves may be from the push's line."""
-MAX_REACH_CHECKS = 6
+PUSH_EXTRA_M = 0.05
+"""Pushed this much further than the shortest push found, when that is allowed too: an executed push ends
+short when the base stops off its pose (within 2 cm and 0.03 rad, a tip 0.75 m out by up to 4 cm)."""
+MAX_REACH_CHECKS = 8
 """Pushes given the full reachability check (Algorithm 1 after the push) before giving up."""
 LIFT_AFTER_M = 0.05
 """How high the gripper is taken to be above the laid-down tool when reachability is checked."""
@@ -120,13 +126,21 @@ class PushSearch:
         self.search.tally = self.tally
 
     def directions(self) -> list[np.ndarray]:
-        """Unit push directions, the one towards the nearest drivable floor first, then alternating away."""
+        """Unit push directions: the normals of the object's four sides, so the tip pushes a side at its
+        middle, square on. Sides at least MIN_SIDE_M wide first (a narrow end is easily missed when the
+        base stops a little off), then the direction nearest to the one towards the drivable floor."""
         free = self.snap.derived.free_space
-        near = np.array(nearest_points(free, shapely.Point(*self.centre))[0].coords[0]) - self.centre
-        start = math.atan2(near[1], near[0]) if float(np.linalg.norm(near)) > 1e-9 else 0.0
-        order = sorted(range(PUSH_DIRECTIONS), key=lambda i: (min(i, PUSH_DIRECTIONS - i), i))
-        return [np.array([math.cos(start + 2 * math.pi * i / PUSH_DIRECTIONS),
-                          math.sin(start + 2 * math.pi * i / PUSH_DIRECTIONS)]) for i in order]
+        towards = np.array(nearest_points(free, shapely.Point(*self.centre))[0].coords[0]) - self.centre
+        towards = towards / max(float(np.linalg.norm(towards)), 1e-9)
+        axes = self.geom.transform[:2, :2]
+        props = self.geom.obj.properties
+        sides = []
+        for axis, side_m in ((axes[:, 0], props.width), (axes[:, 1], props.length)):
+            unit = axis / max(float(np.linalg.norm(axis)), 1e-9)
+            sides += [(unit, side_m), (-unit, side_m)]
+        sides.sort(key=lambda u: (u[1] < MIN_SIDE_M, -round(float(np.dot(u[0], towards)), 9),
+                                  round(math.atan2(u[0][1], u[0][0]), 9)))
+        return [unit for unit, _ in sides]
 
     def run(self) -> Motion:
         for s in PUSH_DISTANCES_M:
@@ -137,7 +151,9 @@ class PushSearch:
                     continue
                 motion = self.push_motion(d, s)
                 if motion is not None:
-                    return motion
+                    further = self.push_motion(d, s + PUSH_EXTRA_M) if not self.slide_problem(
+                        d, s + PUSH_EXTRA_M) else None
+                    return further or motion
                 if self.reach_checks >= MAX_REACH_CHECKS:
                     return self.give_up()
         return self.give_up()
@@ -170,10 +186,23 @@ class PushSearch:
 
     # -- the robot's push -------------------------------------------------------------
 
+    def contact_point(self, d: np.ndarray) -> np.ndarray:
+        """Where the tip starts: on the line through the object's centre along d (so the push has no
+        lever arm to turn it), behind the object, its cylinder PUSH_STANDOFF_M from the footprint."""
+        gap = PUSH_TIP_RADIUS_M + PUSH_STANDOFF_M
+        lo, hi = 0.0, float(math.hypot(*np.ptp(np.array(self.footprint.exterior.coords), axis=0))) + gap
+        for _ in range(40):  # the distance to the footprint grows along the ray once it is out
+            mid = (lo + hi) / 2
+            point = self.centre - d * mid
+            if self.footprint.distance(shapely.Point(*point)) < gap:
+                lo = mid
+            else:
+                hi = mid
+        return self.centre - d * hi
+
     def push_motion(self, d: np.ndarray, s: float) -> Motion | None:
         """The robot's motion for a slide of s along d, extending or retracting the arm, if one is clear."""
-        half = max(float(np.dot(np.array(p) - self.centre, d)) for p in self.footprint.exterior.coords)
-        contact = self.centre - d * (half + PUSH_TIP_RADIUS_M + PUSH_STANDOFF_M)
+        contact = self.contact_point(d)
         aim = np.array([contact[0], contact[1], self.surface_z + PUSH_HEIGHT_M])
         travel = s + PUSH_STANDOFF_M
         for sense in (1.0, -1.0):  # +1: the arm extends along d; -1: it retracts, raking towards the base
@@ -205,7 +234,7 @@ class PushSearch:
             self.tally.note("push", "", f"the arm does not run along the push to {self.geom.name} from there")
             return None
         touched = (z, round(e_at + delta, 6))
-        back = (z, round(touched[1] - math.copysign(PUSH_STANDOFF_M, delta), 6))
+        back = (z, round(e_at, 6))  # all the way back: the tool is laid down clear of where the object went
         exclude = frozenset({self.tool, self.geom.name})
         hit = segment_hit(self.snap.derived.collision, end, (z, e_at), touched, self.carried, exclude)
         if hit is not None:

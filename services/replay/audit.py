@@ -9,7 +9,8 @@ or, in a log of a real run without truth, what motion capture saw
 (tamp/world/state; a body it never reported, such as furniture without markers,
 stands where the scene puts it). The allowed contacts are the simulator's own
 (services.kernel.allowed_contacts), with the roles read from the log (the held
-object from the robot state, the object a command goes for from tamp/robot/command).
+object from the robot state, the object a command goes for, or pushes when its step is
+a push, from tamp/robot/command).
 
 Consecutive samples of one (robot part, object) pair make one overlap, listed with
 its time span, deepest penetration and where that was. Exit 0: no overlap; 1: some;
@@ -28,7 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from services.kernel import messages as m
-from services.kernel.allowed_contacts import Roles, handled_object
+from services.kernel.allowed_contacts import Roles, handled_object, pushed_object
 from services.kernel.robot_contacts import Overlap
 from services.kernel.scene import Scene, SceneObject
 from services.recorder.logfile import LoggedMessage
@@ -216,11 +217,13 @@ class ContactAudit:
         running = self.commands.get(state.command_id or self._last_command)
         self._last_command = state.command_id or self._last_command
         handling = handled_object(running.kind, running.object, state.held) if running is not None else None
+        pushing = pushed_object(running.step, running.object) if running is not None else None
         held_pose = poses.get(state.held) if state.held else None
         tip = tool_tip(objects[state.held], state.held_loc, held_pose) if held_pose is not None else None
-        roles = Roles(held=state.held if state.held in objects else None, handling=handling, tip=tip)
+        roles = Roles(held=state.held if state.held in objects else None, handling=handling, tip=tip,
+                      pushing=pushing)
         robot = RobotPose.of(state.base, state.arm)
-        key = (robot, roles.held, roles.handling,
+        key = (robot, roles.held, roles.handling, roles.pushing,
                tuple((n, None if p is None else p.tobytes()) for n, p in sorted(poses.items())))
         if key != self._last_key:
             self._last_key, self._last_found = key, self.contacts.collisions(robot, roles)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from services.kernel import messages as m
-from services.kernel.allowed_contacts import Roles, collisions, handled_object
+from services.kernel.allowed_contacts import Roles, collisions, handled_object, pushed_object
 from services.kernel.robot_contacts import Overlap, RobotContacts
 from services.kernel.scene import MeshShape, Scene, SceneObject
 from services.kernel.solids import Solid, box_solid, mesh_solid
@@ -122,7 +122,7 @@ class ContactMonitor:
             self._frames[name] = frame
             self.contacts.set_pose(name, None if frame is None else pose_matrix(frame.R, frame.t))
             changed = True
-        state = (robot, roles.held, roles.handling)
+        state = (robot, roles.held, roles.handling, roles.pushing)
         if not changed and state == self._last:
             return []
         self._last = state
@@ -158,4 +158,5 @@ def sim_roles(world: SimWorld, command: m.RobotCommand | None) -> Roles:
     """The roles of the simulated world under the command that moved the robot this tick."""
     held = world.grasp.name if world.grasp is not None else None
     handling = handled_object(command.kind, command.object, held) if command is not None else None
-    return Roles(held=held, handling=handling, tip=world.tip_point())
+    pushing = pushed_object(command.step, command.object) if command is not None else None
+    return Roles(held=held, handling=handling, tip=world.tip_point(), pushing=pushing)

@@ -1,8 +1,10 @@
 """The simulated Stretch's failure modes of section IV-C, drawn from one seeded generator.
 
 The robot "aligns within a threshold": with faults on it stops somewhere inside the
-threshold instead of on the goal, and rotating in place translates it a little.
-All parameters default to zero, i.e. a perfect robot.
+threshold instead of on the goal, and rotating in place translates it a little. A push
+(issue 19) may slip and drift: see push_model.py. All parameters default to zero, i.e. a
+perfect robot, and a zero parameter draws nothing, so turning one failure mode on does not
+change the draws of the others.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import math
 import numpy as np
 
 from services.kernel.scene import SimFaults
+from services.robot_bridge.push_model import MAX_PUSH_ANGLE_RAD, PushNoise
 
 
 class FaultModel:
@@ -41,3 +44,14 @@ class FaultModel:
     def rotation_drift_m(self, turned_rad: float) -> float:
         """How far the base slides forward while turning ``turned_rad`` in place."""
         return self.faults.rotation_drift_m_per_rad * abs(turned_rad)
+
+    def push_noise(self) -> PushNoise:
+        """The noise of the next push command: a slip in [0, push_slip], an angle in +-push_angle_error_rad.
+
+        Drawn once per push command (push_model.py says what each does); push_slip is capped at 1
+        and the angle at MAX_PUSH_ANGLE_RAD.
+        """
+        slip = min(max(self.faults.push_slip, 0.0), 1.0)
+        angle = min(max(self.faults.push_angle_error_rad, 0.0), MAX_PUSH_ANGLE_RAD)
+        return PushNoise(slip=float(self.rng.uniform(0.0, slip)) if slip > 0.0 else 0.0,
+                         angle_rad=float(self.rng.uniform(-angle, angle)) if angle > 0.0 else 0.0)

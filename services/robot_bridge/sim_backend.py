@@ -2,7 +2,9 @@
 
 A command becomes a generator of control ticks (see base_controller): ``step``
 advances it by one tick, so the whole simulation is a deterministic function of
-the scene, the fault seed, the commands and the tick length.
+the scene, the fault seed, the commands and the tick length. While a push command runs
+(its step is ``push TOOL loc OBJ``), every tick the held tool's tip slides OBJ
+(world.SimWorld.push, the model in push_model.py).
 """
 
 from __future__ import annotations
@@ -39,12 +41,12 @@ from services.robot_bridge.contact import (
 )
 from services.robot_bridge.events import ScheduledEvent
 from services.robot_bridge.faults import FaultModel
+from services.robot_bridge.push_model import Pushed, PushRun
 from services.robot_bridge.safety import CommandContext
 from services.robot_bridge.world import SimWorld
 
 GRASP_TOLERANCE_M = 0.03
 """The gripper point must be this close to the object's grasp point for a grip to hold."""
-
 
 
 class SimStretch(CommandRunner):
@@ -69,6 +71,10 @@ class SimStretch(CommandRunner):
         self.grip_fails: set[str] = set()
         self.contact = ContactMonitor(scene) if scene is not None else None
         self._collisions: list[m.Collision] = []
+        self._push: PushRun | None = None
+        """The running push command's noise and progress (None: the command is no push)."""
+        self.pushed: list[Pushed] = []
+        """What the running (or last) push command moved, tick by tick."""
 
     # -- the backend interface -------------------------------------------------
 
@@ -108,6 +114,9 @@ class SimStretch(CommandRunner):
         self.joints.arm.max_accel_m_s2 = profile.arm_accel_m_s2
         self._speeds = {"lift_m_s": profile.lift_m_s, "arm_m_s": profile.arm_m_s,
                         "gripper_m_s": profile.gripper_m_s}
+        self._push = self._push_run(command)
+        if self._push is not None:
+            self.pushed = []
         self._begin(command, self._run(command))
 
     def step(self, dt_s: float) -> None:
@@ -116,8 +125,12 @@ class SimStretch(CommandRunner):
         # the contact this tick makes is judged under the command that made it; while idle, under the last
         # one: after a gofromto the open fingers stay around the object its grip will close on
         moved_by = self._command or self._last_command
+        pushing = self._command if self._push is not None else None
+        tip_before = self.world.tip_point() if pushing is not None and self.world is not None else None
         self._advance()
         self._carry()
+        if pushing is not None and tip_before is not None:
+            self._push_with_tip(pushing.object, tip_before)
         self._check_contact(moved_by)
 
     def stop(self, reason: str) -> None:
@@ -165,9 +178,12 @@ class SimStretch(CommandRunner):
 
     def gripper_frame(self) -> Frame:
         """The gripper point, turned with the base."""
-        pose = self.drive.pose
-        point = sm.gripper_position(pose, self.joints.lift.position_m, self.joints.arm.position_m)
-        return Frame(yaw_matrix(pose.theta), np.asarray(point, dtype=float))
+        return self._gripper_frame_at(self.drive.pose, self.joints.lift.position_m, self.joints.arm.position_m)
+
+    @staticmethod
+    def _gripper_frame_at(base: m.BaseState, lift_m: float, extension_m: float) -> Frame:
+        point = sm.gripper_position(base, lift_m, extension_m)
+        return Frame(yaw_matrix(base.theta), np.asarray(point, dtype=float))
 
     def apply_event(self, event: ScheduledEvent) -> str:
         """Apply an injected world event; returns the line to log."""
@@ -216,6 +232,39 @@ class SimStretch(CommandRunner):
     def _carry(self) -> None:
         if self.world is not None:
             self.world.follow(self.gripper_frame())
+
+    def _push_run(self, cmd: m.RobotCommand) -> PushRun | None:
+        """A push command's run: its noise, drawn now (once per command), and where its waypoints put the tip."""
+        if cmd.step is None or cmd.step.kind != "push" or self.world is None:
+            return None
+        return PushRun(noise=self.drive.faults.push_noise(), tip_ends=self._tip_at_waypoints(cmd.trajectory))
+
+    def _tip_at_waypoints(self, traj: m.Trajectory) -> list[np.ndarray]:
+        """Where the held tool's tip is at each waypoint (pre_arm, base, arm, in execution order).
+
+        The push noise needs how far the push goes before it is over (push_model.py); the
+        waypoints say it, up to the controllers' thresholds.
+        """
+        tip = self.world.tip_in_gripper() if self.world is not None else None
+        if tip is None:
+            return []
+        base, joints = self.drive.pose, (self.joints.lift.position_m, self.joints.arm.position_m)
+        poses = [(base, z_d) for z_d in traj.pre_arm]
+        joints = traj.pre_arm[-1] if traj.pre_arm else joints
+        poses += [(m.BaseState(x=x, y=y, theta=theta), joints) for x, y, theta in traj.base]
+        base = poses[-1][0] if traj.base else base
+        poses += [(base, z_d) for z_d in traj.arm]
+        return [self._gripper_frame_at(b, z, d).apply(tip) for b, (z, d) in poses]
+
+    def _push_with_tip(self, name: str, tip_before: np.ndarray) -> None:
+        """This tick's push: the tip moved from ``tip_before`` to where the gripper carried it now."""
+        assert self.world is not None and self._push is not None
+        tip_after = self.world.tip_point()
+        if tip_after is None or not name:
+            return
+        pushed = self.world.push(name, tip_before, tip_after, self._push)
+        if pushed is not None:
+            self.pushed.append(pushed)
 
     def _run(self, cmd: m.RobotCommand) -> Job:
         """pre_arm, base, then arm and gripper in the order the trajectory asks."""

@@ -30,9 +30,11 @@ from tests.tiers import SHIPPED
 
 pytestmark = pytest.mark.integration
 
-SHIPPED_SCENES = ("clutter30", "powder_spoon", "soup_and_sugar", "soup_cup_within_4_steps", "soup_demo1",
-                  "soup_demo2", "soup_demo3", "soup_ladle_or_cup", "soup_two_ladles_deadline", "state_aware_demo",
-                  "two_tools_one_bench", "water_plant")
+SHIPPED_SCENES = ("clutter30", "powder_spoon", "push_ladle_across_island", "soup_and_sugar",
+                  "soup_cup_within_4_steps", "soup_demo1", "soup_demo2", "soup_demo3", "soup_ladle_or_cup",
+                  "soup_two_ladles_deadline", "state_aware_demo", "two_tools_one_bench", "water_plant")
+INFEASIBLE_SCENES = ("push_ladle_wedged",)
+"""Shipped to show an infeasible verdict (tests/planner/test_push.py): they have no episode to judge."""
 
 
 def audit(log: Path, *extra: str) -> subprocess.CompletedProcess:
@@ -41,7 +43,7 @@ def audit(log: Path, *extra: str) -> subprocess.CompletedProcess:
 
 
 def test_the_list_is_every_shipped_scene():
-    assert sorted(p.stem for p in (REPO / "scenes").glob("*.json")) == sorted(SHIPPED_SCENES)
+    assert sorted(p.stem for p in (REPO / "scenes").glob("*.json")) == sorted(SHIPPED_SCENES + INFEASIBLE_SCENES)
 
 
 def test_a_robot_commanded_into_a_table_is_stopped_and_the_audit_says_where(tmp_path):

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import shapely
 
+from services.kernel.push import PUSH_STANDOFF_M
 from services.kernel.scene import Scene
 from services.kernel.scene_loader import load_scene
 from services.kernel.step import Step
@@ -63,7 +64,9 @@ def test_the_push_keeps_the_ladle_on_the_island_and_brings_it_nearer_an_edge(isl
     # the tip went from the standoff to the ladle's side and on by the push: the arm extends or retracts only
     arm = reply.trajectory.arm
     assert arm[-3][0] == arm[-2][0] == arm[-1][0], "the push is at one lift height"
-    assert abs(arm[-2][1] - arm[-3][1]) == pytest.approx(float(np.linalg.norm(end[:2] - start[:2])) + 0.01, abs=1e-3)
+    assert abs(arm[-2][1] - arm[-3][1]) == pytest.approx(float(np.linalg.norm(end[:2] - start[:2])) + PUSH_STANDOFF_M,
+                                                         abs=1e-3)
+    assert arm[-1] == arm[-3], "the tip goes back to where it started, clear of where the ladle went"
 
 
 def test_the_ladle_is_gripped_where_the_push_left_it(island) -> None:
