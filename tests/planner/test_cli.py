@@ -93,3 +93,22 @@ def test_default_mode_bans_the_failed_action_kind() -> None:
     assert doc["plan"][0] == "gofromto idle loc1 cup loc1" and len(doc["plan"]) == 7
     assert doc["constraints"] == [["banned_reach", "ladle", "loc1"]]
     assert doc["iterations"][0]["plan"][0] == "gofromto idle loc1 ladle loc1"
+
+
+def test_a_wedged_ladle_is_infeasible_exit_1_with_the_reason() -> None:
+    """Issue 19: pushing cannot help when every slide of the ladle hits a block around it."""
+    proc = tamp(str(ROOT / "scenes" / "push_ladle_wedged.json"))
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert "banned_push(stick,loc1,ladle)" in proc.stdout + proc.stderr
+    assert "no push makes ladle reachable" in proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_a_bad_pushable_field_is_exit_2_one_line(tmp_path: Path) -> None:
+    data = json.loads((ROOT / "scenes" / "push_ladle_across_island.json").read_text())
+    data["objects"][4]["pushable"] = "yes"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    proc = tamp(str(bad))
+    assert proc.returncode == 2 and "$.objects[4].pushable" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
