@@ -282,6 +282,12 @@ class WorldStateEstimator:
         return False
 
     def _evaluate(self, now_ns: int) -> Update:
+        if self._frame_ns is None:
+            # nothing seen yet: a world state now would give the scene file's poses as what motion capture
+            # sees (a restarted mocap hearing the bridge's robot state first would say the held ladle is
+            # back on its table, and the executive would plan from there); contents and robot states wait
+            # for the first frame
+            return Update(stamp_ns=now_ns, events=[])
         events = [self._event("found", name, "present again") for name in sorted(self._found_again)]
         self._found_again = set()
         newly_removed = sorted(self.removed - self._announced_removed)

@@ -181,6 +181,10 @@ def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Call
     assert len(common) >= len(DEMO1_PLAN), (len(common), len(a), len(b))
     assert all(a[k] == b[k] for k in common)
     plan_a, plan_b = (_without_header(ep.of(m.PLAN)[0]) for ep in (first, second))
+    # world_revision names which world-state message the plan was made from: a counter of mocap's
+    # publications, which depends on when mocap settled relative to the planner's start (CI saw 2 and 1 for
+    # the same initial world). The world's content is compared through the PDDL facts and the motions.
+    plan_a.world_revision = plan_b.world_revision = 0
     assert m.encode(plan_a) == m.encode(plan_b)
 
     def commands(ep: Episode) -> dict[str, bytes]:

@@ -284,3 +284,23 @@ def test_a_still_world_reuses_its_facts_and_a_change_is_seen_on_its_frame(monkey
     # and the robot taking the ladle (held, from the bridge's state) at once as well
     held = est.on_robot_state(robot_state(NS_PER_S + 2 * MS, held="ladle", held_loc=1))
     assert "gripped(ladle)" in held.state.facts
+
+
+def test_nothing_is_published_before_the_first_frame():
+    """A restarted mocap that hears the bridge (its robot state holding the ladle, the truth's contents)
+    before any frame must not publish the scene file's poses as seen: the executive planned a dip from the
+    ladle "on its table" (CI, tests/integration/test_faults.py [mocap] under load: the contents of the first
+    truth sample came before the first frame, which needs two samples)."""
+    scene = demo1()
+    est = estimator(scene)
+    early = est.on_robot_state(robot_state(5 * MS, held="ladle", held_loc=1))
+    assert early.state is None and early.events == []
+    contents = est.on_contents(ContentsObservation(stamp_ns=6 * MS, has={"pot": ["liquid"], "ladle": ["liquid"]},
+                                                   present={"ladle": True}))
+    assert contents.state is None and contents.events == []
+    assert est.tick(8 * MS).state is None
+    carried = (3.08, 1.997, 0.63)
+    first = est.on_frame(scene_frame(scene, 10 * MS, 1, moved={"ladle": carried}))
+    assert first.state is not None and first.state.held == "ladle"
+    ladle = next(o for o in first.state.objects if o.name == "ladle")
+    assert ladle.pose.position == pytest.approx(carried)
