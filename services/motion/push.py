@@ -159,6 +159,8 @@ class PushSearch:
         return self.give_up()
 
     def give_up(self) -> Motion:
+        if not self.tally.counts:
+            raise StepInfeasible("push", f"no push of {self.geom.name} was found to try", self.geom.name)
         (stage, obstacle), _ = sorted(self.tally.counts.items(), key=lambda kv: (-kv[1], kv[0]))[0]
         raise StepInfeasible("push", f"no push makes {self.geom.name} reachable: "
                              f"{self.tally.reasons[(stage, obstacle)]}", obstacle or self.geom.name)
