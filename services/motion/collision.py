@@ -126,6 +126,14 @@ class CollisionWorld:
         self._hi = np.array(his).reshape(-1, 3)
         self._names = np.array(self.names, dtype=object)
 
+    def any_near(self, lo: np.ndarray, hi: np.ndarray, exclude: frozenset[str] = frozenset()) -> bool:
+        """Whether any obstacle not in ``exclude`` has its AABB overlapping the box lo..hi (a cheap test
+        before many exact queries inside that box)."""
+        if not self._objects:
+            return False
+        overlap = np.all((self._lo <= hi) & (self._hi >= lo), axis=1)
+        return any(self.names[i] not in exclude for i in np.flatnonzero(overlap))
+
     def first_hit(
         self, queries: list[Query], exclude: frozenset[str] = frozenset(), only: str | None = None
     ) -> str | None:

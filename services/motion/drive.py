@@ -19,7 +19,7 @@ import numpy as np
 
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
-from services.motion.arm import ARM_CLEARANCE_M, Carried, robot_queries, tool_query
+from services.motion.arm import ARM_CLEARANCE_M, Carried, _base_box, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
@@ -27,6 +27,8 @@ TURN_STEP_RAD = math.radians(5.0)
 TURN_ARC_M = 2 * ARM_CLEARANCE_M
 """How far the farthest point of the arm or held tool may move between two checks of a turn: an obstacle
 thinner than that (plus the arm boxes' bloat) could otherwise pass between them."""
+TURN_GROUP = 8
+"""Headings of a turn ruled out together by one bloated test (see turn_hit)."""
 
 
 def reach_m(arm: tuple[float, float], carried: Carried | None) -> float:
@@ -63,6 +65,34 @@ def _static_hit(
     return min(hits) if hits else None
 
 
+def _turn_radius(x: float, y: float, arm: tuple[float, float], carried: Carried | None) -> tuple[float, float, float]:
+    """(radius, z_lo, z_hi): the disc about (x, y) that the tucked arm and the held tool sweep turning, and
+    the heights they span (their boxes at one heading, whose corners are the farthest points)."""
+    base = BaseState(x, y, 0.0)
+    queries = robot_queries(base, arm, arm)
+    if carried is not None:
+        tool = tool_query(base, carried, arm, arm)
+        if tool is not None:
+            queries.append(tool)
+    radius = max(float(np.hypot(cx - x, cy - y)) for q in queries for cx in (q.lo[0], q.hi[0])
+                 for cy in (q.lo[1], q.hi[1]))
+    return radius, min(float(q.lo[2]) for q in queries), max(float(q.hi[2]) for q in queries)
+
+
+def _group_hit(world: CollisionWorld, base: BaseState, arm: tuple[float, float], carried: Carried | None,
+               exclude: frozenset[str], bloat_m: float) -> bool:
+    """Whether anything lies within ``bloat_m`` of the arm or the held tool's box at ``base``: a superset of
+    what the headings within bloat_m / radius of it touch (a point at radius r turns by at most r * angle)."""
+    if world.first_hit(robot_queries(base, arm, arm, clearance_m=ARM_CLEARANCE_M + bloat_m), exclude):
+        return True
+    if carried is None:
+        return False
+    verts = carried.vertices_m + st.gripper_in_base(arm[0], arm[1])
+    lo, hi = verts.min(axis=0) - bloat_m, verts.max(axis=0) + bloat_m
+    box = _base_box(base, (lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]))
+    return world.first_hit([box], exclude | {carried.name}) is not None
+
+
 def turn_hit(
     world: CollisionWorld,
     x: float,
@@ -73,14 +103,33 @@ def turn_hit(
     carried: Carried | None,
     exclude: frozenset[str],
 ) -> str | None:
-    """The obstacle the arm (or held tool) hits turning in place from one heading to another, or None."""
+    """The obstacle the arm (or held tool) hits turning in place from one heading to another, or None.
+
+    The headings checked are every ``step`` from ``from_theta`` (see TURN_ARC_M). Nothing near the whole
+    disc the turn sweeps: none needs checking. Else they are taken in groups of TURN_GROUP: one test of
+    the group's middle heading, its boxes bloated by as far as the group's other headings move them, rules
+    the whole group out when it touches nothing, so only groups near an obstacle are checked heading by
+    heading. The answer is the one checking every heading gives.
+    """
     delta = _angle_diff(from_theta, to_theta)
+    radius, z_lo, z_hi = _turn_radius(x, y, arm, carried)
+    skip = exclude | ({carried.name} if carried is not None else frozenset())
+    if not world.any_near(np.array([x - radius, y - radius, z_lo]), np.array([x + radius, y + radius, z_hi]), skip):
+        return None
     step = min(TURN_STEP_RAD, TURN_ARC_M / max(reach_m(arm, carried), 1e-6))
     n = max(1, math.ceil(abs(delta) / step))
-    for i in range(n + 1):
-        hit = _static_hit(world, BaseState(x, y, from_theta + delta * i / n), arm, carried, exclude)
-        if hit:
-            return hit
+    headings = [from_theta + delta * i / n for i in range(n + 1)]
+    for start in range(0, n + 1, TURN_GROUP):
+        group = headings[start:start + TURN_GROUP]
+        if len(group) > 2:
+            middle = (group[0] + group[-1]) / 2
+            bloat = radius * abs(group[-1] - group[0]) / 2 + 1e-6
+            if not _group_hit(world, BaseState(x, y, middle), arm, carried, exclude, bloat):
+                continue
+        for theta in group:
+            hit = _static_hit(world, BaseState(x, y, theta), arm, carried, exclude)
+            if hit:
+                return hit
     return None
 
 
