@@ -97,6 +97,26 @@ def _draw_base_path(ax, index: int, reply: MotionReply, colour) -> None:
     elif not reply.feasible and reply.request is not None:
         rb = reply.request.world.robot
         ax.scatter([rb.x], [rb.y], marker="X", s=60, color=colour, zorder=5)
+    if reply.moved and reply.request is not None:
+        _draw_moved(ax, reply, colour)
+
+
+def _draw_moved(ax, reply: MotionReply, colour) -> None:
+    """What a push slid: the object's footprint where it ends (dashed) and an arrow from where it was."""
+    assert reply.request is not None
+    before = cached_world(reply.request.world).geoms
+    for obj in reply.moved:
+        geom = before.get(obj.name)
+        if geom is None:
+            continue
+        start = np.asarray(geom.footprint().exterior.coords)
+        shift = np.asarray(obj.pose.position[:2]) - geom.transform[:2, 3]
+        end = start + shift
+        ax.plot(end[:, 0], end[:, 1], "--", color=colour, lw=1.2, zorder=6,
+                label=f"{obj.name} after step {reply.step}")
+        c = start.mean(axis=0)
+        ax.annotate("", xy=tuple(c + shift), xytext=tuple(c),
+                    arrowprops={"arrowstyle": "->", "color": colour, "lw": 1.2}, zorder=6)
 
 
 def _side_view(ax, reply: MotionReply, index: int) -> None:
