@@ -19,7 +19,7 @@ import numpy as np
 
 from services.kernel.errors import GoalError, SceneError
 from services.kernel.goal import parse_goal
-from services.kernel.scene import IDLE, MeshShape, Scene
+from services.kernel.scene import IDLE, MeshShape, Scene, SimFaults
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_\-]*$")
 """Object and affordance names become PDDL symbols, which Fast Downward lower-cases."""
@@ -107,9 +107,26 @@ def validate_scene(scene: Scene, *, source: str, base_dir: Path) -> None:
     _check_task(scene, source)
 
 
+FAULT_LIMITS: dict[str, tuple[float, float]] = {
+    "align_error_rad": (0.0, math.pi), "position_error_m": (0.0, 1.0), "rotation_drift_m_per_rad": (0.0, 1.0),
+    "push_slip": (0.0, 1.0), "push_angle_error_rad": (0.0, math.pi / 4),
+}
+"""The range of each simulated failure mode (a slip is a fraction of the push; the angle is capped where a
+push would no longer be one)."""
+
+
+def check_faults(faults: SimFaults, source: str, where: str = "$.sim") -> None:
+    """A SimFaults (a scene's ``sim`` section or a --faults file) with every field in its range."""
+    for name, (lo, hi) in FAULT_LIMITS.items():
+        value = getattr(faults, name)
+        if not lo <= value <= hi:
+            raise SceneError(source, f"{where}.{name}", f"must be in {lo:g}..{hi:g}, got {value:g}")
+
+
 def validate_geometry(scene: Scene, *, source: str, base_dir: Path) -> None:
     """The checks of everything but the task: numbers, robot, environment, objects, meshes."""
     _check_finite(msgspec.to_builtins(scene), "$", source)
+    check_faults(scene.sim, source)
     robot = scene.robot
     if robot.max_payload_kg <= 0:
         raise SceneError(source, "$.robot.max_payload_kg", f"must be > 0, got {robot.max_payload_kg:g}")

@@ -31,7 +31,7 @@ from services.kernel import messages as m
 from services.kernel.errors import InputError, SceneError
 from services.kernel.ids import step_index_of
 from services.kernel.scene import Scene, SimFaults
-from services.kernel.scene_loader import checked_scene, load_scene
+from services.kernel.scene_loader import check_faults, checked_scene, load_scene
 from services.robot_bridge import (
     checkpoint,
     stretch_backend,  # noqa: F401 - registers --backend stretch
@@ -267,7 +267,11 @@ class BridgeSetupError(InputError):
 def load_faults(path: str) -> SimFaults:
     """A SimFaults JSON file (the same fields as a scene's ``sim`` section)."""
     try:
-        return msgspec.json.decode(Path(path).read_bytes(), type=SimFaults)
+        faults = msgspec.json.decode(Path(path).read_bytes(), type=SimFaults)
+        check_faults(faults, f"--faults {path}", "$")
+        return faults
+    except SceneError as exc:
+        raise BridgeSetupError(str(exc)) from None
     except OSError as exc:
         raise BridgeSetupError(f"--faults {path}: cannot read file: {exc.strerror or exc}") from None
     except (msgspec.ValidationError, msgspec.DecodeError) as exc:

@@ -112,3 +112,13 @@ def test_a_bad_pushable_field_is_exit_2_one_line(tmp_path: Path) -> None:
     proc = tamp(str(bad))
     assert proc.returncode == 2 and "$.objects[4].pushable" in proc.stderr, proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_push_noise_out_of_range_is_exit_2_one_line(tmp_path: Path) -> None:
+    data = json.loads((ROOT / "scenes" / "push_ladle_across_island.json").read_text())
+    data["sim"] = {"push_slip": 1.5}
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    proc = tamp(str(bad))
+    assert proc.returncode == 2 and "$.sim.push_slip: must be in 0..1, got 1.5" in proc.stderr, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
