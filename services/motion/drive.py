@@ -31,15 +31,6 @@ TURN_GROUP = 8
 """Headings of a turn ruled out together by one bloated test (see turn_hit)."""
 
 
-def reach_m(arm: tuple[float, float], carried: Carried | None) -> float:
-    """How far from the base centre the arm (gripper box) and the held tool reach at ``arm``."""
-    reach = math.hypot(max(abs(v) for v in st.GRIPPER_BOX_X_M), st.GRIPPER_BOX_Y_M[1] + arm[1])
-    if carried is not None:
-        verts = carried.vertices_m[:, :2] + st.gripper_in_base(arm[0], arm[1])[:2]
-        reach = max(reach, float(np.max(np.hypot(verts[:, 0], verts[:, 1]))))
-    return reach
-
-
 def _angle_diff(a: float, b: float) -> float:
     return math.atan2(math.sin(b - a), math.cos(b - a))
 
@@ -116,7 +107,7 @@ def turn_hit(
     skip = exclude | ({carried.name} if carried is not None else frozenset())
     if not world.any_near(np.array([x - radius, y - radius, z_lo]), np.array([x + radius, y + radius, z_hi]), skip):
         return None
-    step = min(TURN_STEP_RAD, TURN_ARC_M / max(reach_m(arm, carried), 1e-6))
+    step = min(TURN_STEP_RAD, TURN_ARC_M / max(radius, 1e-6))
     n = max(1, math.ceil(abs(delta) / step))
     headings = [from_theta + delta * i / n for i in range(n + 1)]
     for start in range(0, n + 1, TURN_GROUP):

@@ -326,7 +326,7 @@ class BasePoseSearch:
             self.tried += len(candidates)
             for cx, cy in candidates:
                 drawn.append((float(cx), float(cy)))
-                motion = self._from_sample(float(cx), float(cy))
+                motion = self.from_position(float(cx), float(cy))
                 if motion is not None:
                     return motion
             if len(candidates) < MAX_SAMPLES:
@@ -334,7 +334,7 @@ class BasePoseSearch:
         if self.target.region is None:
             return None
         for cx, cy in drawn:
-            motion = self._from_sample(cx, cy, self.aims(BaseState(cx, cy, current.theta), wide=True))
+            motion = self.from_position(cx, cy, self.aims(BaseState(cx, cy, current.theta), wide=True))
             if motion is not None:
                 return motion
         return None
@@ -359,7 +359,7 @@ class BasePoseSearch:
             aims = self._clear_aims(BaseState(float(x), float(y), current.theta), layer)
             if not aims:
                 continue
-            motion = self._from_sample(float(x), float(y), aims)
+            motion = self.from_position(float(x), float(y), aims)
             if motion is not None:
                 return motion
         return None
@@ -381,7 +381,7 @@ class BasePoseSearch:
                 out.append(aim_at)
         return out
 
-    def _from_sample(self, x: float, y: float, aims: list[np.ndarray] | None = None) -> Motion | None:
+    def from_position(self, x: float, y: float, aims: list[np.ndarray] | None = None) -> Motion | None:
         current = self.snap.base
         res = self.reach_from(BaseState(x, y, current.theta), rise_base=current, aims=aims)
         self.snap.samples.append((x, y, res.theta))

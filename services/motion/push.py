@@ -227,7 +227,7 @@ class PushSearch:
         c, sn = math.cos(theta), math.sin(theta)
         x = float(aim[0] - (c * tip_base[0] - sn * tip_base[1]))
         y = float(aim[1] - (sn * tip_base[0] + c * tip_base[1]))
-        approach = self.search._from_sample(x, y, aims=[aim])
+        approach = self.search.from_position(x, y, aims=[aim])
         if approach is None:
             return None
         z, e_at = approach.end_arm

@@ -220,8 +220,7 @@ class _SolverLoop(_Loop):
             if failed is None:
                 self.record(solved.plan, None, None, None)
                 return self.result("solved", solved.plan, solved.cost, replies)
-            self.plan, self.failed, self.added = solved.plan, failed, added
-            constraint = self.constraint(solved.plan[failed], replies[-1], sim)
+            constraint = self.constraint(solved.plan, failed, replies[-1], sim, added)
             self.record(solved.plan, failed, replies[-1], self.shown(constraint))
             if constraint in added or self.given(constraint):
                 return self.result("infeasible", [], 0, [],
@@ -240,8 +239,9 @@ class _PaperLoop(_SolverLoop):
     def solve(self, added: set[tuple[str, ...]]) -> SolveResult:
         return self.planner.plan_from_state(self.scene, self.state, added)  # type: ignore[arg-type]
 
-    def constraint(self, step: Step, reply: MotionReply, sim: SimState) -> tuple[str, ...]:
-        return failing_pair(step, sim)
+    def constraint(self, plan: list[Step], failed: int, reply: MotionReply, sim: SimState,
+                   added: set[tuple[str, ...]]) -> tuple[str, ...]:
+        return failing_pair(plan[failed], sim)
 
     def shown(self, constraint: tuple[str, ...]) -> list[str]:
         return ["man_disable", *constraint]
@@ -259,11 +259,12 @@ class _ActionLoop(_SolverLoop):
     def solve(self, added: set[tuple[str, ...]]) -> SolveResult:
         return self.planner.plan_from_state(self.scene, self.state, banned=added)
 
-    def constraint(self, step: Step, reply: MotionReply, sim: SimState) -> tuple[str, ...]:
-        fact = unreachable_fact(step, reply, self.scene, self.plan, self.failed)
-        if fact is not None and fact not in self.added:
+    def constraint(self, plan: list[Step], failed: int, reply: MotionReply, sim: SimState,
+                   added: set[tuple[str, ...]]) -> tuple[str, ...]:
+        fact = unreachable_fact(plan[failed], reply, self.scene, plan, failed)
+        if fact is not None and fact not in added:
             return fact
-        return action_ban(step, reply, sim)
+        return action_ban(plan[failed], reply, sim)
 
     def shown(self, constraint: tuple[str, ...]) -> list[str]:
         return list(constraint)

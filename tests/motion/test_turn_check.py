@@ -32,7 +32,7 @@ STICK = Carried("stick", np.array([[sx, sy, sz] for sx in (0.0, 0.4) for sy in (
 def every_heading(world, x, y, a, b, arm, carried, exclude):
     """The reference: every heading of the grid, in order."""
     delta = drive._angle_diff(a, b)
-    step = min(drive.TURN_STEP_RAD, drive.TURN_ARC_M / max(drive.reach_m(arm, carried), 1e-6))
+    step = min(drive.TURN_STEP_RAD, drive.TURN_ARC_M / max(drive._turn_radius(x, y, arm, carried)[0], 1e-6))
     n = max(1, math.ceil(abs(delta) / step))
     for i in range(n + 1):
         hit = drive._static_hit(world, BaseState(x, y, a + delta * i / n), arm, carried, exclude)
