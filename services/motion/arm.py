@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, NamedTuple
 
+import fcl
 import numpy as np
 
 from services.kernel import stretch as st
@@ -23,7 +24,6 @@ from services.motion.collision import (
     CollisionWorld,
     Hull,
     Query,
-    box_query,
     capsule_query,
     convex_hull,
     hull_at,
@@ -134,13 +134,23 @@ def reach_range_m(tip_offset: np.ndarray) -> tuple[float, float]:
 def _base_box(
     base: BaseState, x: tuple[float, float], y: tuple[float, float], z: tuple[float, float]
 ) -> Query:
-    """A base-frame axis-aligned box (ranges) as a world query."""
+    """A base-frame axis-aligned box (ranges) as a world query.
+
+    The hottest function of a base-pose search (hundreds of thousands of calls in a long one), so its
+    world AABB is worked out in plain floats; the FCL box is built only if the broad phase needs it."""
     c, s = math.cos(base.theta), math.sin(base.theta)
-    centre = np.array([(x[0] + x[1]) / 2, (y[0] + y[1]) / 2, (z[0] + z[1]) / 2])
-    tf = np.eye(4)
-    tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-    tf[:3, 3] = st.base_to_world(base, centre)
-    return box_query(np.array([x[1] - x[0], y[1] - y[0], z[1] - z[0]]), tf)
+    cx, cy, cz = (x[0] + x[1]) / 2, (y[0] + y[1]) / 2, (z[0] + z[1]) / 2
+    ex, ey, ez = x[1] - x[0], y[1] - y[0], z[1] - z[0]
+    wx, wy = base.x + c * cx - s * cy, base.y + s * cx + c * cy
+    hx, hy = abs(c) * (ex / 2) + abs(s) * (ey / 2), abs(s) * (ex / 2) + abs(c) * (ey / 2)
+    lo = np.array([wx - hx, wy - hy, cz - ez / 2])
+    hi = np.array([wx + hx, wy + hy, cz + ez / 2])
+
+    def make() -> fcl.CollisionObject:
+        rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return fcl.CollisionObject(fcl.Box(ex, ey, ez), fcl.Transform(rotation, np.array([wx, wy, cz])))
+
+    return Query(lo, hi, make)
 
 
 def robot_queries(

@@ -10,6 +10,7 @@ Candidates are tried in name order, so the reported obstacle is deterministic.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import fcl
@@ -21,13 +22,28 @@ from services.motion.geometry import ObjectGeometry
 _REQUEST = fcl.CollisionRequest()
 
 
-@dataclass
 class Query:
-    """One volume to test: an FCL object and its world AABB."""
+    """One volume to test: its world AABB, and the FCL object, built on first use.
 
-    obj: fcl.CollisionObject
-    lo: np.ndarray
-    hi: np.ndarray
+    Most queries of a base-pose search overlap no obstacle's AABB, and building the FCL object
+    (geometry, transform, collision object) cost more than the broad phase that rules them out:
+    a third of a long search's time (profile of corpus seed 1005). So the object is made only when
+    the broad phase finds a candidate.
+    """
+
+    __slots__ = ("lo", "hi", "_make", "_obj")
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, make: Callable[[], fcl.CollisionObject]) -> None:
+        self.lo = lo
+        self.hi = hi
+        self._make = make
+        self._obj: fcl.CollisionObject | None = None
+
+    @property
+    def obj(self) -> fcl.CollisionObject:
+        if self._obj is None:
+            self._obj = self._make()
+        return self._obj
 
 
 def _transform(tf: np.ndarray) -> fcl.Transform:
@@ -35,12 +51,12 @@ def _transform(tf: np.ndarray) -> fcl.Transform:
 
 
 def box_query(extents: np.ndarray, tf: np.ndarray) -> Query:
-    """A solid box of ``extents`` centred at the 4x4 transform ``tf``."""
-    half = np.abs(tf[:3, :3]) @ (np.asarray(extents) / 2)
+    """A solid box of ``extents`` centred at the 4x4 transform ``tf`` (both copied: the object is built later)."""
+    ext = tuple(float(v) for v in extents)
+    tf = np.array(tf, dtype=float)
+    half = np.abs(tf[:3, :3]) @ (np.asarray(ext) / 2)
     centre = tf[:3, 3]
-    return Query(
-        fcl.CollisionObject(fcl.Box(*map(float, extents)), _transform(tf)), centre - half, centre + half
-    )
+    return Query(centre - half, centre + half, lambda: fcl.CollisionObject(fcl.Box(*ext), _transform(tf)))
 
 
 @dataclass
@@ -74,8 +90,9 @@ def convex_hull(points: np.ndarray) -> Hull | None:
 
 def hull_at(hull: Hull, tf: np.ndarray) -> Query:
     """The hull placed at the 4x4 transform ``tf``."""
+    tf = np.array(tf, dtype=float)
     world = apply_tf(tf, hull.verts)
-    return Query(fcl.CollisionObject(hull.geom, _transform(tf)), world.min(axis=0), world.max(axis=0))
+    return Query(world.min(axis=0), world.max(axis=0), lambda: fcl.CollisionObject(hull.geom, _transform(tf)))
 
 
 def apply_tf(tf: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -106,7 +123,7 @@ def capsule_query(p0: np.ndarray, p1: np.ndarray, radius_m: float) -> Query:
         geom = fcl.Capsule(radius_m, length)
     lo = np.minimum(p0, p1) - radius_m
     hi = np.maximum(p0, p1) + radius_m
-    return Query(fcl.CollisionObject(geom, _transform(tf)), lo, hi)
+    return Query(lo, hi, lambda: fcl.CollisionObject(geom, _transform(tf)))
 
 
 class CollisionWorld:
@@ -131,7 +148,7 @@ class CollisionWorld:
         before many exact queries inside that box)."""
         if not self._objects:
             return False
-        overlap = np.all((self._lo <= hi) & (self._hi >= lo), axis=1)
+        overlap = ((self._lo <= hi) & (self._hi >= lo)).all(axis=1)
         return any(self.names[i] not in exclude for i in np.flatnonzero(overlap))
 
     def first_hit(
@@ -143,10 +160,16 @@ class CollisionWorld:
         """
         if not self._objects:
             return None
+        if not queries:
+            return None
+        los = np.array([q.lo for q in queries])
+        his = np.array([q.hi for q in queries])
+        overlap = ((self._lo[None] <= his[:, None]) & (self._hi[None] >= los[:, None])).all(axis=2)
+        if not overlap.any():
+            return None
         hits: list[str] = []
-        for query in queries:
-            overlap = np.all((self._lo <= query.hi) & (self._hi >= query.lo), axis=1)
-            for i in np.flatnonzero(overlap):
+        for query, row in zip(queries, overlap, strict=True):
+            for i in np.flatnonzero(row):
                 name = self.names[i]
                 if name in exclude or (only is not None and name != only) or (hits and name >= min(hits)):
                     continue

@@ -14,6 +14,7 @@ simulator's contact judge, issue 19).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -124,25 +125,52 @@ def turn_hit(
     return None
 
 
+DriveMemo = dict[tuple, "str | None"]
+"""Answers of turn and straight-drive checks already made, by their exact inputs (see drive_hit)."""
+
+
 def drive_hit(
     world: CollisionWorld,
     path: list[tuple[float, float, float]],
     arm: tuple[float, float],
     carried: Carried | None,
     exclude: frozenset[str],
+    memo: DriveMemo | None = None,
 ) -> str | None:
-    """The first obstacle the tucked arm hits along a base path (turns and straight drives), or None."""
+    """The first obstacle the tucked arm hits along a base path (turns and straight drives), or None.
+
+    memo: a base-pose search checks hundreds of paths from one start, and most share their first
+    turns and drives (the roadmap's edges); their answers are kept here, keyed by every input, so a
+    memo gives exactly the answers checking again would.
+    """
     if not path:
         return None
+
+    def remembered(key: tuple, check: Callable[[], str | None]) -> str | None:
+        if memo is None:
+            return check()
+        key = (id(world), id(carried), exclude, arm, *key)
+        if key not in memo:
+            memo[key] = check()
+        return memo[key]
+
     x, y, heading = path[0]
     for qx, qy, _ in path[1:]:
         length = math.hypot(qx - x, qy - y)
         if length > 1e-9:
             travel = math.atan2(qy - y, qx - x)
-            hit = turn_hit(world, x, y, heading, travel, arm, carried, exclude) or _static_hit(
-                world, BaseState(x, y, travel), arm, carried, exclude, forward_m=length
+            hit = remembered(
+                ("turn", x, y, heading, travel),
+                lambda x=x, y=y, heading=heading, travel=travel: turn_hit(
+                    world, x, y, heading, travel, arm, carried, exclude),
+            ) or remembered(
+                ("drive", x, y, travel, length),
+                lambda x=x, y=y, travel=travel, length=length: _static_hit(
+                    world, BaseState(x, y, travel), arm, carried, exclude, forward_m=length),
             )
             if hit:
                 return hit
             x, y, heading = qx, qy, travel
-    return turn_hit(world, x, y, heading, path[-1][2], arm, carried, exclude)
+    end = path[-1][2]
+    return remembered(("turn", x, y, heading, end),
+                      lambda: turn_hit(world, x, y, heading, end, arm, carried, exclude))

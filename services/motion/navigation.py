@@ -51,7 +51,7 @@ from services.motion.arm import (
     segment_hit,
 )
 from services.motion.base_lattice import lattice_positions
-from services.motion.drive import drive_hit
+from services.motion.drive import DriveMemo, drive_hit
 from services.motion.roadmap import reachable_region, shortest_base_path, visibility_roadmap
 from services.motion.sampling import sample_base_pose
 from services.motion.snapshot import Motion, Snapshot
@@ -126,6 +126,8 @@ class BasePoseSearch:
         self.tally = Tally()
         self.rise_memo: dict[float, str | None] = {}
         self.detours: dict[str, nx.Graph | None] = {}
+        self.drive_memo: DriveMemo = {}
+        self.rise_hits: dict[tuple[float, float], str | None] = {}
         target_geom = snap.derived.geoms.get(target.name)
         reach = case == "reach" and target_geom is not None
         self.long_axis = snap.grasp_axis(target_geom) if reach else None  # type: ignore[arg-type]
@@ -220,7 +222,7 @@ class BasePoseSearch:
         if drives and arm and abs(arm[0][1] - self.start_arm[1]) < 1e-9:
             pre_arm.append(arm.pop(0))  # the rise to the clear height happens before driving
         drive_arm = pre_arm[-1] if pre_arm else self.start_arm
-        hit = drive_hit(self.snap.derived.collision, path, drive_arm, self.carried, self.exclude)
+        hit = drive_hit(self.snap.derived.collision, path, drive_arm, self.carried, self.exclude, self.drive_memo)
         if hit is not None and drives:
             raised = self._raised_drive(path, drive_arm[0], end_base)
             if raised is not None:
@@ -228,7 +230,7 @@ class BasePoseSearch:
         if hit is not None and drives:  # no height clears it: drive around it instead
             for other in (self._detour(hit, path), *self._escapes(path)):
                 if other is not None and not drive_hit(self.snap.derived.collision, other, drive_arm,
-                                                       self.carried, self.exclude):
+                                                       self.carried, self.exclude, self.drive_memo):
                     path, hit = other, None
                     break
         if hit is not None:
@@ -289,9 +291,9 @@ class BasePoseSearch:
         while z_drive < st.LIFT_MAX_M - 1e-9:
             z_drive = min(round(z_drive + DRIVE_RAISE_STEP_M, 6), st.LIFT_MAX_M)  # the top is tried too
             cfg = (z_drive, self.start_arm[1])
-            if segment_hit(collision, current, self.start_arm, cfg, self.carried, self.exclude) or drive_hit(
-                collision, path, cfg, self.carried, self.exclude
-            ):
+            if cfg not in self.rise_hits:  # the same rise where the robot stands, for every path tried
+                self.rise_hits[cfg] = segment_hit(collision, current, self.start_arm, cfg, self.carried, self.exclude)
+            if self.rise_hits[cfg] or drive_hit(collision, path, cfg, self.carried, self.exclude, self.drive_memo):
                 continue
             lowered = self._arm(end_base, self.goal_used, cfg)
             if lowered.reachable:
