@@ -174,8 +174,8 @@ class BasePoseSearch:
         if wide:
             points += [region.at_top(p) for p in points]
         out: list[np.ndarray] = []
-        for p in points:
-            if not any(np.allclose(p, q, atol=1e-4) for q in out):
+        for p in points:  # np.allclose(p, q, atol=1e-4), without its overhead (a hot loop)
+            if not any(bool(np.all(np.abs(p - q) <= 1e-4 + 1e-5 * np.abs(q))) for q in out):
                 out.append(p)
         return out
 
