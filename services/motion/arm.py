@@ -344,16 +344,66 @@ def clear_height(
     rise_memo: dict[float, str | None] | None,
 ) -> float | ArmResult:
     """The paper's lift search: from the goal's height up in Z_STEP_M until rising there and extending
-    over the goal hit nothing (or the failure naming the first obstacle hit)."""
+    over the goal hit nothing (or the failure naming the first obstacle hit).
+
+    The answer is the linear scan's, found with fewer checks (it was most of a motion check's time:
+    a tool lowered into a pot scans ~25 heights per base pose and aim). Two facts about the volumes
+    let heights be skipped without being checked:
+
+    - The extension at height z is the extension at the goal's height moved up by z - z_goal. A
+      convex part of the arm (a box, the tool's hull) touches a convex obstacle part (a box) over
+      one interval of heights, so where a pair touches at z, bisection finds the last height it
+      touches, and every height up to the highest such end is blocked by a pair that touches at z.
+      (A mesh obstacle is not convex: past one of those, heights are checked one by one.)
+    - Above the start height, the rise to a higher z sweeps a superset of the rise to a lower one:
+      once the rise hits, every higher height hits too.
+    """
     z0, d0 = start_arm
     first_hit = ""
-    z_clear = z_goal
     rise_hits: dict[float, str | None] = {} if rise_memo is None else rise_memo
-    while z_clear <= st.LIFT_MAX_M + 1e-9:
-        hit = segment_hit(collision_world, turned, (z_clear, d0), (z_clear, d_goal), carried, exclude)
-        if hit is None and rise_base is None:
+    levels = [z_goal]
+    while (z := round(levels[-1] + Z_STEP_M, 6)) <= st.LIFT_MAX_M + 1e-9:
+        levels.append(z)
+    if levels[0] > st.LIFT_MAX_M + 1e-9:
+        levels = []
+
+    def extension(z: float) -> list[tuple[Query, frozenset[str]]]:
+        """The volumes segment_hit checks for the extension at height z, each with what it ignores."""
+        out = [(q, exclude) for q in robot_queries(turned, (z, d0), (z, d_goal))]
+        if carried is not None:
+            tool = tool_query(turned, carried, (z, d0), (z, d_goal))
+            if tool is not None:
+                out.append((tool, exclude | {carried.name}))
+        return out
+
+    def last_blocked(k: int, query: int, part: int) -> int:
+        """The last level index the pair (query, part), touching at level k, still touches at."""
+        if not collision_world.convex[part]:
+            return k
+        lo, hi = k, len(levels)
+        bottom = extension(levels[k])[query][0].lo[2] - levels[k]
+        while hi - lo > 1:  # past where the query's bottom clears the part's top nothing touches
+            mid = (lo + hi) // 2
+            if bottom + levels[mid] > collision_world.top_of(part) + 1e-9:
+                hi = mid
+                continue
+            if collision_world.touches(extension(levels[mid])[query][0], part):
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+    k = 0
+    while k < len(levels):
+        z_clear = levels[k]
+        pairs = collision_world.contacts(extension(z_clear))
+        if pairs:
+            first_hit = first_hit or min(collision_world.names[part] for _, part in pairs)
+            k = 1 + max(last_blocked(k, query, part) for query, part in pairs)
+            continue
+        if rise_base is None:
             hit = segment_hit(collision_world, turned, (z0, d0), (z_clear, d0), carried, exclude)
-        elif hit is None:
+        else:
             hit = rise_hits.get(z_clear, "?")
             if hit == "?":
                 hit = rise_hits[z_clear] = segment_hit(
@@ -362,7 +412,9 @@ def clear_height(
         if hit is None:
             return z_clear
         first_hit = first_hit or hit
-        z_clear = round(z_clear + Z_STEP_M, 6)
+        if z_clear >= z0 - 1e-9:
+            break
+        k += 1
     return ArmResult(False, [], f"no lift height up to {st.LIFT_MAX_M} m lets the arm extend without hitting "
                      f"{first_hit}", turned.theta, "arm_collision", first_hit)
 

@@ -132,11 +132,14 @@ class CollisionWorld:
     def __init__(self, geometries: list[ObjectGeometry]) -> None:
         self.names: list[str] = []
         self._objects: list[fcl.CollisionObject] = []
+        self.convex: list[bool] = []
+        """Per part: whether it is convex (a box; a mesh's BVH need not be), see arm.clear_height."""
         los, his = [], []
         for geom in sorted(geometries, key=lambda g: g.name):
             for obj, lo, hi in _obstacle_parts(geom):
                 self.names.append(geom.name)
                 self._objects.append(obj)
+                self.convex.append(geom.mesh_world is None)
                 los.append(lo)
                 his.append(hi)
         self._lo = np.array(los).reshape(-1, 3)
@@ -178,6 +181,27 @@ class CollisionWorld:
                     hits.append(name)
                     break
         return min(hits) if hits else None
+
+
+    def contacts(self, queries: list[tuple[Query, frozenset[str]]]) -> list[tuple[int, int]]:
+        """Every (query index, part index) pair that touches, each query with what it ignores."""
+        out = []
+        for qi, (query, exclude) in enumerate(queries):
+            overlap = ((self._lo <= query.hi) & (self._hi >= query.lo)).all(axis=1)
+            for i in np.flatnonzero(overlap):
+                if self.names[i] not in exclude and self.touches(query, int(i)):
+                    out.append((qi, int(i)))
+        return out
+
+    def touches(self, query: Query, part: int) -> bool:
+        """Whether one query touches one obstacle part (broad phase, then FCL)."""
+        if not (np.all(self._lo[part] <= query.hi) and np.all(self._hi[part] >= query.lo)):
+            return False
+        return bool(fcl.collide(query.obj, self._objects[part], _REQUEST, fcl.CollisionResult()))
+
+    def top_of(self, part: int) -> float:
+        """The top of an obstacle part's AABB."""
+        return float(self._hi[part, 2])
 
 
 def _obstacle_parts(geom: ObjectGeometry) -> list[tuple[fcl.CollisionObject, np.ndarray, np.ndarray]]:

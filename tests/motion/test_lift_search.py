@@ -1,0 +1,83 @@
+"""The lift search that skips heights gives the answer of the paper's scan of every height
+(services/motion/arm.py:clear_height).
+
+Random boxes and open containers at random heights in front of the arm, a random start configuration
+and goal, empty-handed or holding a 0.4 m stick, with and without a separate rise base: clear_height
+must return the height (or the failure, with the same obstacle) that checking every 1 cm from the
+goal's height up returns.
+"""
+
+from __future__ import annotations
+
+import math
+
+import msgspec
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st_
+
+from services.kernel import stretch as st
+from services.kernel.messages import BaseState
+from services.kernel.pose import Frame
+from services.kernel.scene import SceneObject
+from services.motion import arm
+from services.motion.arm import ArmResult, Carried, segment_hit
+from services.motion.collision import CollisionWorld
+from services.motion.geometry import build_geometry
+from tests.motion.worlds import box
+from tests.tiers import examples
+
+STICK = Carried("stick", np.array([[sx, sy, sz] for sx in (0.0, 0.4) for sy in (-0.015, 0.015)
+                                   for sz in (-0.03, 0.0)]), np.array([0.4, 0.0, -0.015]))
+
+
+def every_height(world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base):
+    """The reference: the paper's scan, every Z_STEP_M from the goal's height, as written before."""
+    z0, d0 = start_arm
+    first = ""
+    z = z_goal
+    while z <= st.LIFT_MAX_M + 1e-9:
+        hit = segment_hit(world, turned, (z, d0), (z, d_goal), carried, exclude)
+        if hit is None:
+            hit = segment_hit(world, rise_base or turned, (z0, d0), (z, d0), carried, exclude)
+        if hit is None:
+            return z
+        first = first or hit
+        z = round(z + arm.Z_STEP_M, 6)
+    return ("fail", first)
+
+
+obstacle = st_.tuples(st_.floats(-0.3, 0.3), st_.floats(-1.0, 0.0), st_.floats(0.02, 0.4), st_.floats(0.02, 0.4),
+                      st_.floats(0.0, 1.0), st_.floats(0.02, 0.4), st_.floats(0.0, math.pi), st_.booleans())
+
+
+def _world(obstacles) -> CollisionWorld:
+    objects = []
+    for i, (dx, dy, sx, sy, z, h, yaw, hollow) in enumerate(obstacles):
+        o = box(f"o{i}", 2.0 + dx, 2.0 + dy, (sx, sy, h), z=z, yaw=yaw)
+        if hollow:
+            o["shape"] = "container"
+        objects.append(o)
+    specs = [msgspec.convert(o, SceneObject) for o in objects]
+    return CollisionWorld([build_geometry(o, Frame.from_object_pose(o.pose).matrix()) for o in specs])
+
+
+@settings(max_examples=examples(300), deadline=None)
+@given(obstacles=st_.lists(obstacle, min_size=1, max_size=6), z_goal=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M),
+       d_goal=st_.floats(st.ARM_MIN_M, st.ARM_MAX_M), z0=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M),
+       holding=st_.booleans(), rise_elsewhere=st_.booleans(), theta=st_.floats(-0.3, 0.3))
+def test_the_lift_search_finds_what_scanning_every_height_finds(
+    obstacles, z_goal, d_goal, z0, holding, rise_elsewhere, theta
+) -> None:
+    world = _world(obstacles)
+    z_goal = round(z_goal, 3)
+    turned = BaseState(2.0, 2.0, theta)
+    rise_base = BaseState(1.7, 2.1, theta + 0.4) if rise_elsewhere else None
+    carried = STICK if holding else None
+    start = (z0, st.RETRACTED_EXTENSION_M)
+    expected = every_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base)
+    got = arm.clear_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base,
+                           {} if rise_elsewhere else None)
+    if isinstance(got, ArmResult):
+        got = ("fail", got.obstacle)
+    assert got == expected
