@@ -367,27 +367,34 @@ def clear_height(
     if levels[0] > st.LIFT_MAX_M + 1e-9:
         levels = []
 
+    tool_exclude = exclude | {carried.name} if carried is not None else exclude
+
+    def volume(z: float, index: int) -> Query | None:
+        """Volume ``index`` of those segment_hit checks for the extension at height z: the arm tube,
+        the gripper, the held tool (None: it has no volume)."""
+        if index < 2:
+            return robot_queries(turned, (z, d0), (z, d_goal))[index]
+        assert carried is not None
+        return tool_query(turned, carried, (z, d0), (z, d_goal))
+
     def extension(z: float) -> list[tuple[Query, frozenset[str]]]:
-        """The volumes segment_hit checks for the extension at height z, each with what it ignores."""
+        """The volumes at height z, each with what it ignores."""
         out = [(q, exclude) for q in robot_queries(turned, (z, d0), (z, d_goal))]
-        if carried is not None:
-            tool = tool_query(turned, carried, (z, d0), (z, d_goal))
-            if tool is not None:
-                out.append((tool, exclude | {carried.name}))
+        if carried is not None and (tool := volume(z, 2)) is not None:
+            out.append((tool, tool_exclude))
         return out
 
-    def last_blocked(k: int, query: int, part: int) -> int:
-        """The last level index the pair (query, part), touching at level k, still touches at."""
+    def last_blocked(k: int, query: Query, index: int, part: int) -> int:
+        """The last level index the pair (volume ``index``, part), touching at level k, still touches at."""
         if not collision_world.convex[part]:
             return k
         lo, hi = k, len(levels)
-        bottom = extension(levels[k])[query][0].lo[2] - levels[k]
-        while hi - lo > 1:  # past where the query's bottom clears the part's top nothing touches
+        bottom = float(query.lo[2]) - levels[k]
+        while hi - lo > 1:  # past where the volume's bottom clears the part's top nothing touches
             mid = (lo + hi) // 2
             if bottom + levels[mid] > collision_world.top_of(part) + 1e-9:
                 hi = mid
-                continue
-            if collision_world.touches(extension(levels[mid])[query][0], part):
+            elif (moved := volume(levels[mid], index)) is not None and collision_world.touches(moved, part):
                 lo = mid
             else:
                 hi = mid
@@ -396,10 +403,11 @@ def clear_height(
     k = 0
     while k < len(levels):
         z_clear = levels[k]
-        pairs = collision_world.contacts(extension(z_clear))
+        volumes = extension(z_clear)
+        pairs = collision_world.contacts(volumes)
         if pairs:
             first_hit = first_hit or min(collision_world.names[part] for _, part in pairs)
-            k = 1 + max(last_blocked(k, query, part) for query, part in pairs)
+            k = 1 + max(last_blocked(k, volumes[index][0], index, part) for index, part in pairs)
             continue
         if rise_base is None:
             hit = segment_hit(collision_world, turned, (z0, d0), (z_clear, d0), carried, exclude)
