@@ -23,10 +23,13 @@ from services.kernel.messages import BaseState
 from services.motion.collision import (
     CollisionWorld,
     Hull,
+    HullShape,
     Query,
     capsule_query,
     convex_hull,
     hull_at,
+    hull_of,
+    hull_shape,
 )
 
 Z_STEP_M = 0.01
@@ -38,6 +41,11 @@ TIP_RADIUS_M = 0.005
 """Radius of the sphere standing for a tool tip where only the tip may touch the destination."""
 LIFT_OFF_M = 0.02
 """After a grasp the first 2 cm of lift separate the object from what it rests on (not checked)."""
+
+SHAPE_REUSE_MIN_M = 1e-3
+"""A held object's sweep along one axis reuses the hull's shape from a sweep in the same direction when it
+is at least this long (a shorter one is left to Qhull: its points nearly coincide, so which of them it
+keeps is a matter of its tolerance)."""
 
 Case = Literal["reach", "place", "retract"]
 
@@ -55,6 +63,7 @@ class Carried:
     sweeps: dict[tuple[float, float, float], Hull | None] = field(
         default_factory=dict, compare=False, repr=False
     )
+    shapes: dict[tuple[int, bool], HullShape | None] = field(default_factory=dict, compare=False, repr=False)
 
     def sweep(self, delta_z_m: float, delta_d_m: float, forward_m: float = 0.0) -> Hull | None:
         """The hull the object sweeps for an arm move by (dz, dd) (and a base drive forward_m along
@@ -66,7 +75,19 @@ class Carried:
         key = (round(delta_z_m, 6), round(delta_d_m, 6), round(forward_m, 6))
         if key not in self.sweeps:
             shift = np.array([key[2], -key[1], key[0]])
-            self.sweeps[key] = convex_hull(np.vstack([self.vertices_m, self.vertices_m + shift]))
+            points = np.vstack([self.vertices_m, self.vertices_m + shift])
+            moving = [(i, v) for i, v in enumerate(shift) if v != 0.0]
+            if len(moving) != 1 or abs(moving[0][1]) < SHAPE_REUSE_MIN_M:
+                self.sweeps[key] = convex_hull(points)
+            else:
+                # Along one axis, every length of move sweeps a hull with the same vertices (of the
+                # points, by index) and faces: those of the object facing against the move, those
+                # facing along it moved, and its silhouette's edges stretched. Qhull once per direction.
+                direction = (moving[0][0], moving[0][1] > 0)
+                if direction not in self.shapes:
+                    self.shapes[direction] = hull_shape(points)
+                shape = self.shapes[direction]
+                self.sweeps[key] = None if shape is None else hull_of(shape, points)
         return self.sweeps[key]
 
 

@@ -69,6 +69,21 @@ class Hull:
 
 def convex_hull(points: np.ndarray) -> Hull | None:
     """The solid convex hull of points (None if they are degenerate even after joggling)."""
+    shape = hull_shape(points)
+    return None if shape is None else hull_of(shape, points)
+
+
+@dataclass(frozen=True)
+class HullShape:
+    """Which of a point set's points are a hull's vertices, and its outward faces over them."""
+
+    vertices: np.ndarray
+    n_faces: int
+    faces: list[int]
+
+
+def hull_shape(points: np.ndarray) -> HullShape | None:
+    """The hull of points as a shape to reuse (None if they are degenerate even after joggling)."""
     pts = np.asarray(points, dtype=float)
     try:
         hull = ConvexHull(pts)
@@ -85,7 +100,14 @@ def convex_hull(points: np.ndarray) -> Hull | None:
     flip = np.einsum("ij,ij->i", normals, hull.equations[:, :3]) < 0
     tri[flip] = tri[flip][:, [0, 2, 1]]  # outward winding
     faces = np.column_stack([np.full(len(tri), 3), tri]).ravel().tolist()
-    return Hull(fcl.Convex(verts, len(hull.simplices), faces), verts)
+    return HullShape(np.asarray(hull.vertices), len(hull.simplices), faces)
+
+
+def hull_of(shape: HullShape, points: np.ndarray) -> Hull:
+    """The hull of ``points`` whose vertices and faces ``shape`` names (computed for other points of
+    the same combinatorial type, see arm.Carried.sweep)."""
+    verts = np.asarray(points, dtype=float)[shape.vertices]
+    return Hull(fcl.Convex(verts, shape.n_faces, shape.faces), verts)
 
 
 def hull_at(hull: Hull, tf: np.ndarray) -> Query:
