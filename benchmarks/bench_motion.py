@@ -4,7 +4,8 @@
 
 Rows {name, value, unit, baseline, ratio}. arm_waypoints rows: the baseline is the same
 search with every segment checked by static configurations every 1 cm (brute force)
-instead of one swept volume. Primitive rows: values are medians of warm calls: the world
+instead of one swept volume, and every height of the lift search checked (no skipping).
+Primitive rows: values are medians of warm calls: the world
 snapshot was seen before, so FCL obstacles, the free-space alley and its roadmap come
 from the cache (what the feasibility loop sees: every plan iteration re-checks the same
 world). The baseline is the same call made cold (cache cleared first, so the world is
@@ -162,18 +163,37 @@ def _discrete_segment_hit(world, base, a, b, carried, exclude, tip_only=None):
     return None
 
 
+def _scan_clear_height(world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base, rise_memo):
+    """Brute-force baseline of the lift search: the paper's scan, every height from the goal's up, each
+    segment through (the patched) segment_hit."""
+    z0, d0 = start_arm
+    first, z = "", z_goal
+    while z <= arm_module.st.LIFT_MAX_M + 1e-9:
+        hit = arm_module.segment_hit(world, turned, (z, d0), (z, d_goal), carried, exclude) or \
+            arm_module.segment_hit(world, rise_base or turned, (z0, d0), (z, d0), carried, exclude)
+        if hit is None:
+            return z
+        first = first or hit
+        z = round(z + arm_module.Z_STEP_M, 6)
+    return arm_module.ArmResult(False, [], f"no lift height lets the arm extend without hitting {first}",
+                                turned.theta, "arm_collision", first)
+
+
 def _brute_force(fn: Callable[[], Any]) -> Callable[[], Any]:
     def run_it() -> Any:
         arm_module.segment_hit = _discrete_segment_hit
+        arm_module.clear_height = _scan_clear_height
         try:
             return fn()
         finally:
             arm_module.segment_hit = _swept_segment_hit
+            arm_module.clear_height = _skipping_clear_height
 
     return run_it
 
 
 _swept_segment_hit = arm_module.segment_hit
+_skipping_clear_height = arm_module.clear_height
 
 
 def run(quick: bool = False) -> list[dict[str, Any]]:
