@@ -33,7 +33,9 @@ from services.recorder.logfile import read_messages
 from tests.netutil import free_port, wait_listening, wait_until
 from tests.replay.foxglove_client import FoxgloveSession, open_session
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("live_viewers")]
+"""One worker runs the whole module (pytest-xdist --dist loadgroup): the episode of the module-scoped fixture
+is then run once, not once per worker that draws one of these tests."""
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE = REPO / "scenes" / "soup_demo1.json"
