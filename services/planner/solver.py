@@ -85,8 +85,6 @@ class WarmSolver:
         self._standby_lock = threading.Lock()
         self._standby: tuple[subprocess.Popen, str] | None = None
         """A search process already started, waiting on stdin for the next task, and its folder."""
-        self._starting: threading.Thread | None = None
-        """The thread starting the standby, if one was started (joined before the standby is taken)."""
         atexit.register(_discard_standby, weakref.ref(self))
         from fast_downward.translate import main as translate_main  # the warm part
         from fast_downward.translate import normalize, options, pddl_parser
@@ -126,11 +124,21 @@ class WarmSolver:
         The search process was started by the previous solve (or is started now, first), so
         that its start-up (loading a large binary) is not on this solve's path.
         """
-        sas, log = self.translate(domain_text, problem_text)  # meanwhile the standby may still be starting
-        unsolvable = re.search(r"^(.*)! Generating unsolvable task", log, re.M)
-        if unsolvable:
-            return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
-        return self.search_sas(sas)
+        proc, tmp = self._search_process()
+        try:
+            try:
+                sas, log = self.translate(domain_text, problem_text)
+            except BaseException:
+                _discard(proc)
+                raise
+            unsolvable = re.search(r"^(.*)! Generating unsolvable task", log, re.M)
+            if unsolvable:
+                _discard(proc)
+                return SolveResult("infeasible", reason=f"translator: {unsolvable.group(1).lower()}")
+            return self._finish_search(proc, sas, tmp)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+            self._prepare_standby()
 
     def search_sas(self, sas: str) -> SolveResult:
         """Run the search binary on a SAS task and read its plan file."""
@@ -143,9 +151,6 @@ class WarmSolver:
 
     def _search_process(self) -> tuple[subprocess.Popen, str]:
         """The standby search process if it is still waiting, else a new one; with its folder."""
-        starting = self._starting
-        if starting is not None:
-            starting.join()
         with self._standby_lock:
             standby, self._standby = self._standby, None
         if standby is not None:
@@ -157,13 +162,7 @@ class WarmSolver:
         return self._start_search(tmp), tmp
 
     def _prepare_standby(self) -> None:
-        """Start the next solve's search process, in a thread: starting it (fork and exec of a large
-        binary) then overlaps with what the caller does next, typically the next translation."""
-        thread = threading.Thread(target=self._start_standby, name="fd-standby", daemon=True)
-        self._starting = thread
-        thread.start()
-
-    def _start_standby(self) -> None:
+        """Start the next solve's search process now (it waits on stdin)."""
         with self._standby_lock:
             if self._standby is not None:
                 return
@@ -173,19 +172,8 @@ class WarmSolver:
             except OSError:
                 shutil.rmtree(tmp, ignore_errors=True)  # the next solve starts one itself
 
-    def wait_for_standby(self) -> subprocess.Popen | None:
-        """The standby search process once it has been started (None if it could not be)."""
-        starting = self._starting
-        if starting is not None:
-            starting.join()
-        with self._standby_lock:
-            return None if self._standby is None else self._standby[0]
-
     def close(self) -> None:
         """Stop the standby search process (at exit this happens by itself)."""
-        starting = self._starting
-        if starting is not None:
-            starting.join()
         with self._standby_lock:
             standby, self._standby = self._standby, None
         if standby is not None:

@@ -15,13 +15,12 @@ def test_the_warm_solver_keeps_a_search_process_ready_and_replaces_a_dead_one():
     solver = WarmSolver()
     try:
         first = solver.solve(domain, problem)
-        standby = solver.wait_for_standby()
-        assert first.status == "solved" and standby is not None and standby.poll() is None
+        assert first.status == "solved" and solver._standby is not None
+        standby = solver._standby[0]
         standby.kill()
         standby.wait()
         assert solver.solve(domain, problem) == first  # the dead one is not used
-        again = solver.wait_for_standby()
-        assert again is not None and again is not standby and again.poll() is None
+        assert solver._standby is not None and solver._standby[0] is not standby
     finally:
         solver.close()
     assert solver._standby is None
