@@ -54,6 +54,7 @@ def _tamp(*args: str) -> subprocess.CompletedProcess:
                           cwd=ROOT, timeout=120, check=False)
 
 
+@pytest.mark.integration  # three `tamp plan` processes, 15 s: too slow for the edit-test loop's tier
 def test_plan_json_and_text_report_the_deadlines(tmp_path) -> None:
     proc = _tamp(str(SCENE), "--json")
     assert proc.returncode == 0, proc.stderr
