@@ -2,7 +2,7 @@
 #   make demo   sets up .venv and runs demo 1 (soup transfer) in simulation -> logs/demo1.mcap + logs/demo1.rrd
 #   make test   sets up .venv and runs ruff and the whole test suite (what CI runs: .ci/run)
 # The tiers of `make test`, for the edit-test loop:
-#   make test-fast         unit and property tests (everything not marked integration or corpus), under a minute
+#   make test-fast         unit and property tests (everything not marked integration or corpus), about a minute
 #   make test-integration  the integration tier alone: real processes over a real Zenoh router
 #   make test-stress       the integration tier while stress-ng keeps every core busy
 PYTHON ?= python3.11
