@@ -320,8 +320,9 @@ def test_services_survive_and_count_malformed_payloads(system: System) -> None:
     expected = {service: {key: per_key + (odd_refused if key == m.SIM_CLOCK.key else 0)
                           for key in sorted(keys)}
                 for service, keys in SUBSCRIBED.items()}
-    assert wait_for(lambda: all(probe.dropped(s) == expected[s] for s in SUBSCRIBED), 20.0), (
-        {s: probe.dropped(s) for s in SUBSCRIBED}, expected)
+    assert wait_for(lambda: all(probe.dropped(s) == expected[s] for s in SUBSCRIBED), 20.0), [
+        f"{s} {key}: counted {probe.dropped(s).get(key)}, expected {want}"
+        for s in SUBSCRIBED for key, want in expected[s].items() if probe.dropped(s).get(key) != want]
     for name, proc in system.procs.items():
         assert proc.poll() is None, f"{name} died\n{system.tails()}"
 
