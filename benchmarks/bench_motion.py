@@ -39,6 +39,7 @@ from services.motion.arm import arm_waypoints  # noqa: E402
 from services.motion.motion_planner import plan_motion  # noqa: E402
 from services.motion.world_model import cached_world, clear_cache  # noqa: E402
 from services.planner.sim_state import SimState  # noqa: E402
+from tests.reference.lift_scan import scan_clear_height  # noqa: E402
 
 DEMOS = {
     "demo1": (
@@ -163,26 +164,10 @@ def _discrete_segment_hit(world, base, a, b, carried, exclude, tip_only=None):
     return None
 
 
-def _scan_clear_height(world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base, rise_memo):
-    """Brute-force baseline of the lift search: the paper's scan, every height from the goal's up, each
-    segment through (the patched) segment_hit."""
-    z0, d0 = start_arm
-    first, z = "", z_goal
-    while z <= arm_module.st.LIFT_MAX_M + 1e-9:
-        hit = arm_module.segment_hit(world, turned, (z, d0), (z, d_goal), carried, exclude) or \
-            arm_module.segment_hit(world, rise_base or turned, (z0, d0), (z, d0), carried, exclude)
-        if hit is None:
-            return z
-        first = first or hit
-        z = round(z + arm_module.Z_STEP_M, 6)
-    return arm_module.ArmResult(False, [], f"no lift height lets the arm extend without hitting {first}",
-                                turned.theta, "arm_collision", first)
-
-
 def _brute_force(fn: Callable[[], Any]) -> Callable[[], Any]:
     def run_it() -> Any:
         arm_module.segment_hit = _discrete_segment_hit
-        arm_module.clear_height = _scan_clear_height
+        arm_module.clear_height = scan_clear_height
         try:
             return fn()
         finally:

@@ -152,7 +152,7 @@ def reach_range_m(tip_offset: np.ndarray) -> tuple[float, float]:
     return math.hypot(ex, max(near, 0.0)), math.hypot(ex, max(far, 0.0))
 
 
-def _base_box(
+def base_box(
     base: BaseState, x: tuple[float, float], y: tuple[float, float], z: tuple[float, float]
 ) -> Query:
     """A base-frame axis-aligned box (ranges) as a world query.
@@ -184,13 +184,13 @@ def robot_queries(
     f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
     d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
-    tube = _base_box(
+    tube = base_box(
         base,
         (st.ARM_TUBE_X_M[0] - c, st.ARM_TUBE_X_M[1] + c + f),
         (-(st.ARM_TUBE_FRONT_Y_M + d_hi) - c, -st.ARM_TUBE_BACK_Y_M),
         (z_lo + st.ARM_TUBE_Z_OFFSET_M[0] - c, z_hi + st.ARM_TUBE_Z_OFFSET_M[1] + c),
     )
-    gripper = _base_box(
+    gripper = base_box(
         base,
         (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c + f),
         (-(st.GRIPPER_BOX_Y_M[1] + d_hi) - c, -(st.GRIPPER_BOX_Y_M[0] + d_lo) + c),

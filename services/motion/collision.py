@@ -183,9 +183,7 @@ class CollisionWorld:
 
         exclude: obstacles to ignore; only: if given, test that obstacle alone.
         """
-        if not self._objects:
-            return None
-        if not queries:
+        if not self._objects or not queries:
             return None
         los = np.array([q.lo for q in queries])
         his = np.array([q.hi for q in queries])
@@ -211,7 +209,7 @@ class CollisionWorld:
         for qi, (query, exclude) in enumerate(queries):
             overlap = ((self._lo <= query.hi) & (self._hi >= query.lo)).all(axis=1)
             for i in np.flatnonzero(overlap):
-                if self.names[i] not in exclude and self.touches(query, int(i)):
+                if self.names[i] not in exclude and self._collides(query, int(i)):
                     out.append((qi, int(i)))
         return out
 
@@ -219,6 +217,10 @@ class CollisionWorld:
         """Whether one query touches one obstacle part (broad phase, then FCL)."""
         if not (np.all(self._lo[part] <= query.hi) and np.all(self._hi[part] >= query.lo)):
             return False
+        return self._collides(query, part)
+
+    def _collides(self, query: Query, part: int) -> bool:
+        """FCL's word on a pair whose AABBs overlap."""
         return bool(fcl.collide(query.obj, self._objects[part], _REQUEST, fcl.CollisionResult()))
 
     def top_of(self, part: int) -> float:

@@ -20,7 +20,7 @@ import numpy as np
 
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
-from services.motion.arm import ARM_CLEARANCE_M, Carried, _base_box, robot_queries, tool_query
+from services.motion.arm import ARM_CLEARANCE_M, Carried, base_box, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
@@ -81,7 +81,7 @@ def _group_hit(world: CollisionWorld, base: BaseState, arm: tuple[float, float],
         return False
     verts = carried.vertices_m + st.gripper_in_base(arm[0], arm[1])
     lo, hi = verts.min(axis=0) - bloat_m, verts.max(axis=0) + bloat_m
-    box = _base_box(base, (lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]))
+    box = base_box(base, (lo[0], hi[0]), (lo[1], hi[1]), (lo[2], hi[2]))
     return world.first_hit([box], exclude | {carried.name}) is not None
 
 

@@ -4,7 +4,7 @@
 Random boxes and open containers at random heights in front of the arm, a random start configuration
 and goal, empty-handed or holding a 0.4 m stick, with and without a separate rise base: clear_height
 must return the height (or the failure, with the same obstacle) that checking every 1 cm from the
-goal's height up returns.
+goal's height up returns (tests/reference/lift_scan.py).
 """
 
 from __future__ import annotations
@@ -21,30 +21,15 @@ from services.kernel.messages import BaseState
 from services.kernel.pose import Frame
 from services.kernel.scene import SceneObject
 from services.motion import arm
-from services.motion.arm import ArmResult, Carried, segment_hit
+from services.motion.arm import ArmResult, Carried
 from services.motion.collision import CollisionWorld
 from services.motion.geometry import build_geometry
 from tests.motion.worlds import box
+from tests.reference.lift_scan import scan_clear_height
 from tests.tiers import examples
 
 STICK = Carried("stick", np.array([[sx, sy, sz] for sx in (0.0, 0.4) for sy in (-0.015, 0.015)
                                    for sz in (-0.03, 0.0)]), np.array([0.4, 0.0, -0.015]))
-
-
-def every_height(world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base):
-    """The reference: the paper's scan, every Z_STEP_M from the goal's height, as written before."""
-    z0, d0 = start_arm
-    first = ""
-    z = z_goal
-    while z <= st.LIFT_MAX_M + 1e-9:
-        hit = segment_hit(world, turned, (z, d0), (z, d_goal), carried, exclude)
-        if hit is None:
-            hit = segment_hit(world, rise_base or turned, (z0, d0), (z, d0), carried, exclude)
-        if hit is None:
-            return z
-        first = first or hit
-        z = round(z + arm.Z_STEP_M, 6)
-    return ("fail", first)
 
 
 obstacle = st_.tuples(st_.floats(-0.3, 0.3), st_.floats(-1.0, 0.0), st_.floats(0.02, 0.4), st_.floats(0.02, 0.4),
@@ -54,10 +39,8 @@ obstacle = st_.tuples(st_.floats(-0.3, 0.3), st_.floats(-1.0, 0.0), st_.floats(0
 def _world(obstacles) -> CollisionWorld:
     objects = []
     for i, (dx, dy, sx, sy, z, h, yaw, hollow) in enumerate(obstacles):
-        o = box(f"o{i}", 2.0 + dx, 2.0 + dy, (sx, sy, h), z=z, yaw=yaw)
-        if hollow:
-            o["shape"] = "container"
-        objects.append(o)
+        objects.append(box(f"o{i}", 2.0 + dx, 2.0 + dy, (sx, sy, h), z=z, yaw=yaw,
+                           shape="container" if hollow else "box"))
     specs = [msgspec.convert(o, SceneObject) for o in objects]
     return CollisionWorld([build_geometry(o, Frame.from_object_pose(o.pose).matrix()) for o in specs])
 
@@ -75,9 +58,12 @@ def test_the_lift_search_finds_what_scanning_every_height_finds(
     rise_base = BaseState(1.7, 2.1, theta + 0.4) if rise_elsewhere else None
     carried = STICK if holding else None
     start = (z0, st.RETRACTED_EXTENSION_M)
-    expected = every_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base)
+    expected = scan_clear_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base)
     got = arm.clear_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base,
                            {} if rise_elsewhere else None)
-    if isinstance(got, ArmResult):
-        got = ("fail", got.obstacle)
-    assert got == expected
+    assert _answer(got) == _answer(expected)
+
+
+def _answer(result: float | ArmResult) -> float | tuple[str, str]:
+    """The height found, or the failure and the obstacle it names."""
+    return ("fail", result.obstacle) if isinstance(result, ArmResult) else result
