@@ -253,7 +253,8 @@ class MotionRequest(Message):
 class MotionReply(Message):
     """The motion planner's answer to a MotionRequest (request echoed for replay).
 
-    stage on failure: "base_pose", "arm_collision", "joint_limit", "unknown_object", ...
+    stage on failure: "base_pose", "arm_collision", "drive" (turning or driving with the arm tucked), "joint_limit",
+    "unknown_object", ...
     object: the object the step failed on. end_robot/end_arm: the state after the step.
     """
 

@@ -74,12 +74,18 @@ def timeout_s(distance: float, speed: float, accel: float | None) -> float:
     return travel_time_s(distance, speed, accel) * TIMEOUT_MARGIN + SETTLE_S
 
 
+TURN_IN_PLACE_MIN_RAD = 1e-3
+"""A waypoint where the base stands, with a heading this far from the current one, is a turn in place
+(how the motion planner sends a turn the long way round); smaller differences are rounding."""
+
+
 def trajectory_duration_s(start: BaseState, arm: ArmState, trajectory: Trajectory, profile: SpeedProfile) -> float:
     """How long the robot takes for a trajectory at a profile, executed as the bridge does.
 
-    pre_arm moves, then at each next base waypoint a turn to face it and a straight drive, a turn
-    to the last heading, then the gripper and the arm moves (in either order: they add up). Each
-    move starts and ends at rest (trapezoidal profiles); the controllers' small corrections and
+    pre_arm moves, then at each next base waypoint a turn to face it and a straight drive (or, at a
+    waypoint where the base stands, a turn to its heading), a turn to the last heading, then the
+    gripper and the arm moves (in either order: they add up). Each move starts and ends at rest
+    (trapezoidal profiles); the controllers' small corrections and
     settling are left out, so this is what the simulator takes to within them.
     """
     total = 0.0
@@ -88,13 +94,16 @@ def trajectory_duration_s(start: BaseState, arm: ArmState, trajectory: Trajector
         total += _joint_move_s(joints, (z, d), profile)
         joints = (z, d)
     x, y, theta = start.x, start.y, start.theta
-    for wx, wy, _ in trajectory.base[1:]:
+    for wx, wy, wtheta in trajectory.base[1:]:
         distance = math.hypot(wx - x, wy - y)
         if distance > 1e-6:
             heading = math.atan2(wy - y, wx - x)
             total += _turn_s(theta, heading, profile) + travel_time_s(distance, profile.base_m_s,
                                                                       profile.base_accel_m_s2)
             x, y, theta = wx, wy, heading
+        elif abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > TURN_IN_PLACE_MIN_RAD:
+            total += _turn_s(theta, wtheta, profile)  # a waypoint where the base stands: a turn in place
+            theta = wtheta
     if trajectory.base:
         total += _turn_s(theta, trajectory.base[-1][2], profile)
     if trajectory.gripper_m is not None:

@@ -32,6 +32,10 @@ TURN_GROUP = 8
 """Headings of a turn ruled out together by one bloated test (see turn_hit)."""
 
 
+def _wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
 def _angle_diff(a: float, b: float) -> float:
     return math.atan2(math.sin(b - a), math.cos(b - a))
 
@@ -94,8 +98,11 @@ def turn_hit(
     arm: tuple[float, float],
     carried: Carried | None,
     exclude: frozenset[str],
+    delta: float | None = None,
 ) -> str | None:
     """The obstacle the arm (or held tool) hits turning in place from one heading to another, or None.
+
+    delta: the signed angle turned (to_theta is then ignored); default the short way to ``to_theta``.
 
     The headings checked are every ``step`` from ``from_theta`` (see TURN_ARC_M). Nothing near the whole
     disc the turn sweeps: none needs checking. Else they are taken in groups of TURN_GROUP: one test of
@@ -103,7 +110,7 @@ def turn_hit(
     the whole group out when it touches nothing, so only groups near an obstacle are checked heading by
     heading. The answer is the one checking every heading gives.
     """
-    delta = _angle_diff(from_theta, to_theta)
+    delta = _angle_diff(from_theta, to_theta) if delta is None else delta
     radius, z_lo, z_hi = _turn_radius(x, y, arm, carried)
     skip = exclude | ({carried.name} if carried is not None else frozenset())
     if not world.any_near(np.array([x - radius, y - radius, z_lo]), np.array([x + radius, y + radius, z_hi]), skip):
@@ -129,22 +136,35 @@ DriveMemo = dict[tuple, "str | None"]
 """Answers of turn and straight-drive checks already made, by their exact inputs (see drive_hit)."""
 
 
-def drive_hit(
+LONG_TURN_PARTS = 3
+"""A turn the long way round is sent as this many turns in place, each under 180 degrees, so the robot's
+controller (which turns the short way to each waypoint's heading) turns the way that was checked."""
+Path = list[tuple[float, float, float]]
+
+
+def drive_route(
     world: CollisionWorld,
-    path: list[tuple[float, float, float]],
+    path: Path,
     arm: tuple[float, float],
     carried: Carried | None,
     exclude: frozenset[str],
     memo: DriveMemo | None = None,
-) -> str | None:
-    """The first obstacle the tucked arm hits along a base path (turns and straight drives), or None.
+) -> tuple[Path, str | None]:
+    """The base path as the robot should drive it, and the first obstacle the tucked arm hits on it (or None).
+
+    The robot bridge drives a path so: at each next waypoint it turns in place to face it (the short
+    way) and drives straight, then turns to the waypoint's heading (the short way). A turn the short way
+    that hits something is tried the long way round; if that is clear, the path returned has waypoints
+    where the base stands that make the controller turn that way (LONG_TURN_PARTS), else the hit is
+    returned. Standing with the arm sticking out beside a cabinet, the robot can often turn away from it
+    and not towards it (found by the drive reference, tests/reference/drive.py, on corpus seed 157).
 
     memo: a base-pose search checks hundreds of paths from one start, and most share their first
     turns and drives (the roadmap's edges); their answers are kept here, keyed by every input, so a
     memo gives exactly the answers checking again would.
     """
     if not path:
-        return None
+        return path, None
 
     def remembered(key: tuple, check: Callable[[], str | None]) -> str | None:
         if memo is None:
@@ -154,23 +174,57 @@ def drive_hit(
             memo[key] = check()
         return memo[key]
 
+    def turn(x: float, y: float, a: float, b: float) -> tuple[list[tuple[float, float, float]], str | None]:
+        """Poses to insert for the turn from heading a to b ([]: the short way), and its hit."""
+        hit = remembered(("turn", x, y, a, b), lambda: turn_hit(world, x, y, a, b, arm, carried, exclude))
+        if hit is None:
+            return [], None
+        short = _angle_diff(a, b)
+        if abs(short) < 1e-9:
+            return [], hit
+        long = short - math.copysign(2 * math.pi, short)
+        if remembered(("turn_long", x, y, a, b),
+                      lambda: turn_hit(world, x, y, a, b, arm, carried, exclude, delta=long)) is not None:
+            return [], hit
+        return [(x, y, _wrap(a + long * k / LONG_TURN_PARTS)) for k in range(1, LONG_TURN_PARTS + 1)], None
+
+    out: Path = [path[0]]
     x, y, heading = path[0]
-    for qx, qy, _ in path[1:]:
+    for index, (qx, qy, qtheta) in enumerate(path[1:], start=1):
         length = math.hypot(qx - x, qy - y)
         if length > 1e-9:
             travel = math.atan2(qy - y, qx - x)
-            hit = remembered(
-                ("turn", x, y, heading, travel),
-                lambda x=x, y=y, heading=heading, travel=travel: turn_hit(
-                    world, x, y, heading, travel, arm, carried, exclude),
-            ) or remembered(
-                ("drive", x, y, travel, length),
-                lambda x=x, y=y, travel=travel, length=length: _static_hit(
-                    world, BaseState(x, y, travel), arm, carried, exclude, forward_m=length),
-            )
+            poses, hit = turn(x, y, heading, travel)
+            if hit is None:
+                hit = remembered(
+                    ("drive", x, y, travel, length),
+                    lambda x=x, y=y, travel=travel, length=length: _static_hit(
+                        world, BaseState(x, y, travel), arm, carried, exclude, forward_m=length),
+                )
             if hit:
-                return hit
+                return path, hit
+            out.extend(poses)
             x, y, heading = qx, qy, travel
-    end = path[-1][2]
-    return remembered(("turn", x, y, heading, end),
-                      lambda: turn_hit(world, x, y, heading, end, arm, carried, exclude))
+        last = index == len(path) - 1
+        if last or abs(_angle_diff(heading, qtheta)) > 1e-9:  # the turn to the waypoint's own heading
+            poses, hit = turn(x, y, heading, qtheta)
+            if hit:
+                return path, hit
+            if poses:
+                out.append((qx, qy, heading))
+                out.extend(poses[:-1])
+            heading = qtheta
+        out.append((qx, qy, qtheta))
+    return out, None
+
+
+def drive_hit(
+    world: CollisionWorld,
+    path: Path,
+    arm: tuple[float, float],
+    carried: Carried | None,
+    exclude: frozenset[str],
+    memo: DriveMemo | None = None,
+) -> str | None:
+    """The first obstacle the tucked arm hits driving ``path`` as :func:`drive_route` would have it driven."""
+    return drive_route(world, path, arm, carried, exclude, memo)[1]

@@ -69,7 +69,7 @@ def _failure(reply: MotionReply, lift_needed: float) -> dict[str, Any]:
     out: dict[str, Any] = {"stage": reply.stage, "reason": reply.reason, "pair": None, "limit": None}
     if reply.stage == "joint_limit" or not st.LIFT_MIN_M <= lift_needed <= st.LIFT_MAX_M:
         out["limit"] = {"joint": "lift", "needed_m": round(lift_needed, 4), "range_m": [st.LIFT_MIN_M, st.LIFT_MAX_M]}
-    elif reply.stage in ("arm_collision", "retract") and reply.object:
+    elif reply.stage in ("arm_collision", "drive", "retract") and reply.object:
         out["pair"] = ["arm", reply.object]
     elif reply.stage == "reach":
         out["limit"] = {"joint": "extension", "range_m": [st.ARM_MIN_M, st.ARM_MAX_M]}

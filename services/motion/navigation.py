@@ -51,7 +51,7 @@ from services.motion.arm import (
     segment_hit,
 )
 from services.motion.base_lattice import lattice_positions
-from services.motion.drive import DriveMemo, drive_hit
+from services.motion.drive import DriveMemo, drive_route
 from services.motion.roadmap import reachable_region, shortest_base_path, visibility_roadmap
 from services.motion.sampling import sample_base_pose
 from services.motion.snapshot import Motion, Snapshot
@@ -222,22 +222,27 @@ class BasePoseSearch:
         if drives and arm and abs(arm[0][1] - self.start_arm[1]) < 1e-9:
             pre_arm.append(arm.pop(0))  # the rise to the clear height happens before driving
         drive_arm = pre_arm[-1] if pre_arm else self.start_arm
-        hit = drive_hit(self.snap.derived.collision, path, drive_arm, self.carried, self.exclude, self.drive_memo)
+        collision = self.snap.derived.collision
+        route, hit = drive_route(collision, path, drive_arm, self.carried, self.exclude, self.drive_memo)
         if hit is not None and drives:
             raised = self._raised_drive(path, drive_arm[0], end_base)
             if raised is not None:
-                pre_arm, arm, hit = raised[0], raised[1], None
+                pre_arm, arm, route = raised
+                hit = None
         if hit is not None and drives:  # no height clears it: drive around it instead
             for other in (self._detour(hit, path), *self._escapes(path)):
-                if other is not None and not drive_hit(self.snap.derived.collision, other, drive_arm,
-                                                       self.carried, self.exclude, self.drive_memo):
-                    path, hit = other, None
+                if other is None:
+                    continue
+                other_route, other_hit = drive_route(collision, other, drive_arm, self.carried, self.exclude,
+                                                     self.drive_memo)
+                if other_hit is None:
+                    route, hit = other_route, None
                     break
         if hit is not None:
-            self.tally.note("arm_collision", hit, f"turning or driving with the arm tucked hits {hit}")
+            self.tally.note("drive", hit, f"turning or driving with the arm tucked hits {hit}")
             return None
         end_arm = arm[-1] if arm else drive_arm
-        return Motion(Trajectory(base=path, arm=arm, pre_arm=pre_arm), end_base, end_arm, self.snap.gripper_m,
+        return Motion(Trajectory(base=route, arm=arm, pre_arm=pre_arm), end_base, end_arm, self.snap.gripper_m,
                       self.snap.samples)
 
     def _detour(self, obstacle: str, path: Path) -> Path | None:
@@ -285,19 +290,22 @@ class BasePoseSearch:
         return reach + 2 * ARM_CLEARANCE_M
 
     def _raised_drive(self, path: Path, z_drive: float, end_base: BaseState
-                      ) -> tuple[list[tuple[float, float]], list[tuple[float, float]]] | None:
-        """(pre_arm, arm) with the tucked arm raised to a height where turning and driving are clear."""
+                      ) -> tuple[list[tuple[float, float]], list[tuple[float, float]], Path] | None:
+        """(pre_arm, arm, route) with the tucked arm raised to a height where turning and driving are clear."""
         collision, current = self.snap.derived.collision, self.snap.base
         while z_drive < st.LIFT_MAX_M - 1e-9:
             z_drive = min(round(z_drive + DRIVE_RAISE_STEP_M, 6), st.LIFT_MAX_M)  # the top is tried too
             cfg = (z_drive, self.start_arm[1])
             if cfg not in self.rise_hits:  # the same rise where the robot stands, for every path tried
                 self.rise_hits[cfg] = segment_hit(collision, current, self.start_arm, cfg, self.carried, self.exclude)
-            if self.rise_hits[cfg] or drive_hit(collision, path, cfg, self.carried, self.exclude, self.drive_memo):
+            if self.rise_hits[cfg]:
+                continue
+            route, hit = drive_route(collision, path, cfg, self.carried, self.exclude, self.drive_memo)
+            if hit:
                 continue
             lowered = self._arm(end_base, self.goal_used, cfg)
             if lowered.reachable:
-                return [*self.pre.waypoints, cfg], list(lowered.waypoints)
+                return [*self.pre.waypoints, cfg], list(lowered.waypoints), route
         return None
 
     # -- the loop of Algorithm 1 ------------------------------------------------------------

@@ -46,7 +46,8 @@ def _robot_outline(base: m.BaseState, extension_m: float) -> shapely.Polygon:
 
 def _poses(start: m.BaseState, waypoints: list[tuple[float, float, float]]) -> list[m.BaseState]:
     """The poses the base passes, as the bridge drives a trajectory: at each next waypoint it turns in
-    place to face it and drives straight; at the last it turns to the last heading."""
+    place to face it and drives straight, then turns to the waypoint's heading (a turn in place at the
+    last one, and at a waypoint where the base already stands: how a turn the long way round is sent)."""
     poses = [start]
     x, y, theta = start.x, start.y, start.theta
 
@@ -57,16 +58,15 @@ def _poses(start: m.BaseState, waypoints: list[tuple[float, float, float]]) -> l
         poses.extend(m.BaseState(x, y, theta + turn * k / n) for k in range(1, n + 1))
         theta = heading
 
-    for wx, wy, _ in waypoints:
+    for index, (wx, wy, wtheta) in enumerate(waypoints):
         distance = math.hypot(wx - x, wy - y)
-        if distance <= 1e-6:
-            continue
-        turn_to(math.atan2(wy - y, wx - x))
-        n = max(1, math.ceil(distance / STEP_M))
-        poses.extend(m.BaseState(x + (wx - x) * k / n, y + (wy - y) * k / n, theta) for k in range(1, n + 1))
-        x, y = wx, wy
-    if waypoints:
-        turn_to(waypoints[-1][2])
+        if distance > 1e-6:
+            turn_to(math.atan2(wy - y, wx - x))
+            n = max(1, math.ceil(distance / STEP_M))
+            poses.extend(m.BaseState(x + (wx - x) * k / n, y + (wy - y) * k / n, theta) for k in range(1, n + 1))
+            x, y = wx, wy
+        if index == len(waypoints) - 1 or abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > 1e-3:
+            turn_to(wtheta)
     return poses
 
 

@@ -245,25 +245,29 @@ def check_reply(reply: m.MotionReply) -> list[str]:
     end = reply.end_robot
     assert end is not None
     check_phase(end, arm_start, list(traj.arm), "arm")
-    # the base drives with the arm tucked at its pre_arm height: turns in place, drives facing the travel
+    # the base drives with the arm tucked at its pre_arm height: at each waypoint it turns in place to face
+    # it, drives straight, then turns to the waypoint's heading (the robot bridge's controller): on the
+    # planner's paths that is the heading it drove in, but for the last waypoint and for a waypoint where
+    # the base already stands it is a turn in place (the short way, as the controller turns)
     drive_cfg = traj.pre_arm[-1] if traj.pre_arm else start
     poses = []
+
+    def turn(x: float, y: float, heading: float, want: float) -> float:
+        delta = math.atan2(math.sin(want - heading), math.cos(want - heading))
+        n = max(1, math.ceil(abs(delta) / math.radians(2)))
+        poses.extend(m.BaseState(x, y, heading + delta * i / n) for i in range(n + 1))
+        return want
+
     if traj.base:
         x, y, heading = traj.base[0]
-        targets = [(q[0], q[1], None) for q in traj.base[1:]] + [
-            (traj.base[-1][0], traj.base[-1][1], traj.base[-1][2])
-        ]
-        for qx, qy, qtheta in targets:
+        for qx, qy, qtheta in traj.base[1:]:
             length = math.hypot(qx - x, qy - y)
-            want = (
-                math.atan2(qy - y, qx - x) if length > 1e-9 else (qtheta if qtheta is not None else heading)
-            )
-            turn = math.atan2(math.sin(want - heading), math.cos(want - heading))
-            n = max(1, math.ceil(abs(turn) / math.radians(2)))
-            poses += [m.BaseState(x, y, heading + turn * i / n) for i in range(n + 1)]
-            n = max(1, math.ceil(length / 0.01))
-            poses += [m.BaseState(x + (qx - x) * i / n, y + (qy - y) * i / n, want) for i in range(n + 1)]
-            x, y, heading = qx, qy, want
+            if length > 1e-9:
+                heading = turn(x, y, heading, math.atan2(qy - y, qx - x))
+                n = max(1, math.ceil(length / 0.01))
+                poses += [m.BaseState(x + (qx - x) * i / n, y + (qy - y) * i / n, heading) for i in range(n + 1)]
+            x, y = qx, qy
+            heading = turn(x, y, heading, qtheta)
     for pose in poses:
         grip = gripper_world(pose, *drive_cfg)
         tool = None

@@ -207,7 +207,7 @@ def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatc
     import services.motion.navigation as navigation
 
     with monkeypatch.context() as patch:
-        patch.setattr(navigation, "drive_hit", lambda *a, **k: None)
+        patch.setattr(navigation, "drive_route", lambda world, path, *a, **k: (path, None))
         for seed in range(6):
             reply = plan_motion(request("gofromto idle loc1 cup loc1", w, seed=seed))
             if reply.feasible and any("driving" in p for p in check_reply(reply)):
@@ -218,7 +218,7 @@ def test_tucked_arm_does_not_sweep_through_a_tall_shelf_while_driving(monkeypatc
     if reply.feasible:
         assert check_reply(reply) == []
     else:
-        assert reply.stage == "arm_collision" and reply.object == "shelf"
+        assert reply.stage == "drive" and reply.object == "shelf"
 
 
 @pytest.mark.parametrize(

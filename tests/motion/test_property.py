@@ -79,7 +79,7 @@ def test_feasible_trajectories_are_collision_free_and_within_limits(objects, see
     ):
         reply = plan_motion(request(step, w, seed=seed + i))
         if not reply.feasible:
-            assert reply.stage in {"base_pose", "arm_collision", "joint_limit", "not_at_target"}, reply.reason
+            assert reply.stage in {"base_pose", "arm_collision", "drive", "joint_limit", "not_at_target"}, reply.reason
             break
         assert check_reply(reply) == [], (step, reply.trajectory)
         w = after(w, reply)

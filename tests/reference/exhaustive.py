@@ -14,9 +14,10 @@ infeasible"); if none is, the verdict is confirmed.
 For a motion the planner returned, :func:`false_feasible` replays it with the independent
 box checker of tests/motion/checker.py (5 mm steps, separating axes, no FCL, no bloat).
 
-What it does not model: the drive along the roadmap to the base pose (a step whose only
-failure is the drive is reported as "unchecked", not judged), and grip/ungrip/do/cease
-(they do not search: they hold still where the previous step ended).
+The drive to the base pose is judged by tests/reference/drive.py (a step whose only failure is
+the drive) and letting go by tests/reference/release.py. Not modelled: "no base path" (stage
+base_path) and grip/do/cease (they do not search: they hold still where the previous step ended);
+those are reported as "unchecked".
 """
 
 from __future__ import annotations
@@ -41,8 +42,6 @@ GRID_M = 0.02
 """Spacing of the base positions and of the aims across a container's volume."""
 LIFT_STEP_M = 0.01
 """Spacing of the approach heights tried."""
-DRIVE_STAGES = frozenset({"base_path", "drive"})
-"""Planner stages the reference does not model (it judges reaching, not driving)."""
 
 
 @dataclass(frozen=True)
@@ -110,12 +109,15 @@ def aims(problem: Problem) -> list[np.ndarray]:
     return out
 
 
-def base_grid(problem: Problem, aim: np.ndarray) -> np.ndarray:
-    """Base positions (N, 2) on the GRID_M grid within the arm's reach of ``aim``, on drivable floor."""
+def base_grid(problem: Problem, aim: np.ndarray, origin: tuple[float, float] = (0.0, 0.0),
+              spacing: float = GRID_M) -> np.ndarray:
+    """Base positions (N, 2) on the grid (``spacing`` apart through ``origin``) within the arm's reach of
+    ``aim``, on drivable floor."""
     snap = problem.snap
     lo, hi = reach_range_m(problem.tip)
-    xs = np.arange(math.floor((aim[0] - hi) / GRID_M), math.ceil((aim[0] + hi) / GRID_M) + 1) * GRID_M
-    ys = np.arange(math.floor((aim[1] - hi) / GRID_M), math.ceil((aim[1] + hi) / GRID_M) + 1) * GRID_M
+    ox, oy = origin
+    xs = ox + np.arange(math.floor((aim[0] - hi - ox) / spacing), math.ceil((aim[0] + hi - ox) / spacing) + 1) * spacing
+    ys = oy + np.arange(math.floor((aim[1] - hi - oy) / spacing), math.ceil((aim[1] + hi - oy) / spacing) + 1) * spacing
     grid = np.array(np.meshgrid(xs, ys, indexing="ij")).reshape(2, -1).T
     dist = np.hypot(grid[:, 0] - aim[0], grid[:, 1] - aim[1])
     grid = grid[(dist >= lo - 1e-9) & (dist <= hi + 1e-9)]
@@ -211,10 +213,11 @@ def _overlap_2d(ca: np.ndarray, ta: np.ndarray, ha: np.ndarray, cb: np.ndarray, 
     return ~apart
 
 
-def candidates(problem: Problem, aim: np.ndarray) -> np.ndarray:
+def candidates(problem: Problem, aim: np.ndarray, origin: tuple[float, float] = (0.0, 0.0),
+               spacing: float = GRID_M) -> np.ndarray:
     """The grid's base positions (N, 2) from which the end configuration on ``aim`` is within the
     joints' limits and not surely colliding: the ones FCL is asked about."""
-    grid = base_grid(problem, aim)
+    grid = base_grid(problem, aim, origin, spacing)
     if len(grid) == 0:
         return grid
     tip = problem.tip
@@ -246,10 +249,23 @@ def find_configuration(request: m.MotionRequest) -> Witness | None:
 
 def judge_infeasible(request: m.MotionRequest, stage: str) -> str:
     """The reference's word on a step the planner rejected at ``stage``: "confirmed" (nothing clear
-    found), "false_infeasible" (a clear configuration exists), "unchecked" (a failure it does not model)."""
-    if stage in DRIVE_STAGES or request.step.kind not in ("gofromto", "move"):
-        return "unchecked"
+    found), "false_infeasible" (a clear motion exists), "unchecked" (a failure it does not model).
+
+    Reaching (gofromto, move): this module's exhaustive search; a drive failure (stage "drive"): the
+    lattice search of tests/reference/drive.py; letting go (ungrip): every rise height, by the box
+    checker (tests/reference/release.py).
+    """
+    from tests.reference.drive import find_route
+    from tests.reference.release import find_release
+
+    kind = request.step.kind
     try:
+        if kind == "ungrip" and stage == "arm_collision":
+            return "confirmed" if find_release(request) is None else "false_infeasible"
+        if kind not in ("gofromto", "move") or stage == "base_path":
+            return "unchecked"
+        if stage == "drive":
+            return "confirmed" if find_route(request) is None else "false_infeasible"
         witness = find_configuration(request)
     except StepInfeasible:  # the step names something the world does not have: nothing to reach
         return "confirmed"
