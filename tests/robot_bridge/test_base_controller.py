@@ -125,3 +125,19 @@ def test_any_waypoint_is_reached_from_any_heading(x, y, theta, start_theta, drif
     assert run(follow_waypoints(drive, [(x, y, theta)], DT), drive) is None
     assert math.hypot(drive.x - x, drive.y - y) <= POSITION_THRESHOLD_M
     assert abs(wrap_angle(drive.theta - theta)) <= HEADING_THRESHOLD_RAD
+
+
+def test_waypoints_where_the_base_stands_make_it_turn_the_long_way_round():
+    """The motion planner sends a turn the long way round (services/motion/drive.py:drive_route) as
+    waypoints at the robot's position, each under 180 degrees from the last: the base turns through
+    them, one way only, and never sweeps the short way it was kept from."""
+    drive = make_drive(1.0, 1.0, -1.4)
+    long_turn = -1.4 - (2 * math.pi - 3.0)  # clockwise, 3.0 rad short the other way
+    waypoints = [(1.0, 1.0, wrap_angle(-1.4 + (long_turn + 1.4) * k / 3)) for k in (1, 2, 3)]
+    trace: list = []
+    assert run(follow_waypoints(drive, waypoints, DT), drive, trace) is None
+    w = np.array([t[4] for t in trace])
+    assert np.all(w <= 1e-9), "it turned counter-clockwise, the short way"
+    turned = float(np.sum(np.diff(np.unwrap([-1.4] + [t[2] for t in trace]))))
+    assert turned == pytest.approx(long_turn + 1.4, abs=HEADING_THRESHOLD_RAD)
+    assert math.hypot(drive.x - 1.0, drive.y - 1.0) <= POSITION_THRESHOLD_M
