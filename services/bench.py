@@ -19,6 +19,7 @@ import math
 import socket
 import sys
 import traceback
+import types
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -55,6 +56,10 @@ def benchmarks_dir() -> Path:
     return Path(__file__).resolve().parent.parent / "benchmarks"
 
 
+PACKAGE = "tamp_benchmarks"
+"""The name the benchmark scripts are loaded under (benchmarks/ is not an installed package)."""
+
+
 def load_benchmark(name: str, directory: Path | None = None) -> ModuleType:
     """Import benchmarks/<file> of ``name`` by path; a clear error when it is missing or has no run()."""
     directory = directory or benchmarks_dir()
@@ -66,10 +71,16 @@ def load_benchmark(name: str, directory: Path | None = None) -> ModuleType:
     path = directory / BENCHMARKS[name]
     if not path.is_file():
         raise BenchError(f"benchmark {name!r}: {path} is missing")
-    spec = importlib.util.spec_from_file_location(f"tamp_benchmarks.{path.stem}", path)
+    spec = importlib.util.spec_from_file_location(f"{PACKAGE}.{path.stem}", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses and pickling look the module up by name
+    # dataclasses and pickling look the module up by name, and pickling (a process pool's function)
+    # imports its package first: both must be in sys.modules
+    if PACKAGE not in sys.modules:
+        package = types.ModuleType(PACKAGE)
+        package.__path__ = [str(directory)]
+        sys.modules[PACKAGE] = package
+    sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     if not callable(getattr(module, "run", None)):
         raise BenchError(f"benchmark {name!r}: {path} has no run(quick) function")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +19,13 @@ REPO = Path(__file__).resolve().parents[2]
 def test_every_listed_benchmark_file_exists_and_has_run() -> None:
     for name in BENCHMARKS:
         assert callable(load_benchmark(name).run), name
+
+
+def test_a_benchmarks_functions_can_be_sent_to_a_process_pool() -> None:
+    """The corpus benchmark plans its scenes in a process pool, which pickles plan_scene by its module's
+    name: `tamp bench --only corpus` failed so before the benchmarks' package was registered."""
+    module = load_benchmark("corpus")
+    assert pickle.loads(pickle.dumps(module.plan_scene)) is module.plan_scene
 
 
 @pytest.mark.integration
