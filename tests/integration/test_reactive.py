@@ -14,6 +14,7 @@ from __future__ import annotations
 import pytest
 
 from services.kernel import messages as m
+from services.recorder.episode_writer import RECORDER_METADATA
 from tests.integration.episode import plan_causes, run_up
 
 pytestmark = pytest.mark.integration
@@ -74,7 +75,12 @@ def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
     final = episode.of(m.EPISODE_STATUS)[-1]
     assert final.state == "infeasible" and not final.goal_holds
     assert "liquid" in final.reason
-    assert "has_liquid(pot)" in episode.of(m.PLAN)[-1].cause
+    plans = episode.of(m.PLAN)
+    # seen once under stress-ng (2026-12-16): the last plan in the log was the initial one, although the
+    # episode ended on a replan's "infeasible"; the message says what the log and the recorder saw
+    assert "has_liquid(pot)" in plans[-1].cause, (
+        f"plans in the log: {[(p.plan_id, p.cause) for p in plans]}; recorder: "
+        f"{episode.metadata().get(RECORDER_METADATA, {})}; end of output:\n{episode.out[-3000:]}")
     assert any(c.kind == "stop" for c in episode.of(m.ROBOT_COMMAND)), "robot left stopped"
     assert "infeasible" in episode.out
 
