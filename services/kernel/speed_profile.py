@@ -75,8 +75,9 @@ def timeout_s(distance: float, speed: float, accel: float | None) -> float:
 
 
 TURN_IN_PLACE_MIN_RAD = 1e-3
-"""A waypoint where the base stands, with a heading this far from the current one, is a turn in place
-(how the motion planner sends a turn the long way round); smaller differences are rounding."""
+"""A waypoint's heading this far from the heading the base arrived with is a turn in place there (at a
+waypoint where the base stands, how the motion planner sends a turn the long way round); smaller
+differences are the rounding of the waypoints."""
 
 
 def trajectory_duration_s(start: BaseState, arm: ArmState, trajectory: Trajectory, profile: SpeedProfile) -> float:
@@ -101,8 +102,8 @@ def trajectory_duration_s(start: BaseState, arm: ArmState, trajectory: Trajector
             total += _turn_s(theta, heading, profile) + travel_time_s(distance, profile.base_m_s,
                                                                       profile.base_accel_m_s2)
             x, y, theta = wx, wy, heading
-        elif abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > TURN_IN_PLACE_MIN_RAD:
-            total += _turn_s(theta, wtheta, profile)  # a waypoint where the base stands: a turn in place
+        if abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > TURN_IN_PLACE_MIN_RAD:
+            total += _turn_s(theta, wtheta, profile)  # the turn to the waypoint's own heading
             theta = wtheta
     if trajectory.base:
         total += _turn_s(theta, trajectory.base[-1][2], profile)

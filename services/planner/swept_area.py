@@ -23,6 +23,7 @@ from services.kernel import messages as m
 from services.kernel import stretch as st
 from services.kernel.pose import transform_point
 from services.kernel.scene import SceneObject
+from services.kernel.speed_profile import TURN_IN_PLACE_MIN_RAD
 
 STEP_M = 0.05
 """Spacing of the poses sampled along a drive."""
@@ -65,7 +66,8 @@ def _poses(start: m.BaseState, waypoints: list[tuple[float, float, float]]) -> l
             n = max(1, math.ceil(distance / STEP_M))
             poses.extend(m.BaseState(x + (wx - x) * k / n, y + (wy - y) * k / n, theta) for k in range(1, n + 1))
             x, y = wx, wy
-        if index == len(waypoints) - 1 or abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > 1e-3:
+        turned = abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta)))
+        if index == len(waypoints) - 1 or turned > TURN_IN_PLACE_MIN_RAD:
             turn_to(wtheta)
     return poses
 
