@@ -10,7 +10,7 @@ it finds is a false "infeasible". Every motion the planner returned is replayed 
 independent box checker: a collision or joint limit there is a false "feasible".
 
 Rows: scenes solved (of N), false infeasible, false feasible, rejected steps the reference
-confirmed, rejected steps it does not model (no base path; grip, do, cease), planning time per scene
+confirmed, rejected steps it does not model (no base path; grip, do, cease, push), planning time per scene
 (median, max; the reference's time is not counted). No baseline: the figures are absolute.
 """
 
@@ -111,7 +111,7 @@ def rows_of(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
          "unit": "motions", "details": false_feas},
         {"name": "infeasible steps confirmed by the reference", "value": sum(r["confirmed"] for r in results),
          "unit": "steps"},
-        {"name": "infeasible steps not judged (no base path; grip, do, cease)", "unit": "steps",
+        {"name": "infeasible steps not judged (no base path; grip, do, cease, push)", "unit": "steps",
          "value": sum(r["unchecked"] for r in results)},
         {"name": "replies the reference could not judge (errors)", "unit": "replies",
          "value": sum(len(r.get("reference_errors", [])) for r in results),

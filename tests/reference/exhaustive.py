@@ -16,7 +16,7 @@ box checker of tests/motion/checker.py (5 mm steps, separating axes, no FCL, no 
 
 The drive to the base pose is judged by tests/reference/drive.py (a step whose only failure is
 the drive) and letting go by tests/reference/release.py. Not modelled: "no base path" (stage
-base_path) and grip/do/cease (they do not search: they hold still where the previous step ended);
+base_path), grip/do/cease (they do not search: they hold still where the previous step ended) and push;
 those are reported as "unchecked".
 """
 
