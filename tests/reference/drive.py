@@ -122,7 +122,7 @@ class Goals:
     """Which lattice positions have a clear end configuration (exhaustive.clear_at, approached from the
     drive height), worked out when the search first gets there."""
 
-    def __init__(self, problem: Problem, start: m.BaseState, lattice: Lattice,
+    def __init__(self, problem: Problem, lattice: Lattice,
                  by_position: dict[tuple[int, int], list[np.ndarray]]) -> None:
         self.problem, self.lattice, self.by_position = problem, lattice, by_position
         self.found: dict[tuple[int, int], Witness | None] = {}
@@ -141,7 +141,7 @@ def search(problem: Problem, start: m.BaseState, arm: tuple[float, float],
     if not by_position:
         return None
     lattice = Lattice(problem, start, arm)
-    goals = Goals(problem, start, lattice, by_position)
+    goals = Goals(problem, lattice, by_position)
     # the start's heading is not a lattice heading: turn to the nearest one either way
     ccw = min(range(16), key=lambda k: _ccw(start.theta, HEADINGS[k]))
     cw = min(range(16), key=lambda k: _ccw(HEADINGS[k], start.theta))
