@@ -124,6 +124,8 @@ class Executive:
         """The running command's first and latest feedback (time base) and whether that ended it; None:
         no feedback yet, or refused (it never ran)."""
         self._durations: list[float] = []  # the current plan's motion durations (s), for deadline forecasts
+        self._change_revision = 0
+        """The world revision of the last event that made the executive replan (see _world_to_plan_from)."""
 
     @property
     def plan(self) -> list[Step]:
@@ -209,9 +211,26 @@ class Executive:
         self._previous = state
         return state
 
-    def _plan_and_execute(self, cause: str) -> Ending:
+    def _world_to_plan_from(self) -> m.WorldState:
+        """The latest world state, once it shows the change that made the executive replan.
+
+        A world event and the world state of its revision travel on different keys, so the event may
+        come first; planned from the state before it, the plan would not know the change (the pot
+        spilled, and the plan still scoops from it: seen in `test_pot_spilled_before_the_scoop_ends_
+        infeasible`). So planning waits, up to effect_s, for a state of at least the revision of the last
+        event that mattered. A restarted mocap counts its revisions from 1 again: after effect_s the latest
+        state is taken.
+        """
         world = self.inputs.wait_world(self.t.world_s)
         assert world is not None  # the episode started with one, and the latest is kept
+        needed = self._change_revision
+        if world.revision < needed:
+            world = self.inputs.wait_world(self.t.effect_s, lambda w: w.revision >= needed) or self.inputs.world
+            assert world is not None
+        return world
+
+    def _plan_and_execute(self, cause: str) -> Ending:
+        world = self._world_to_plan_from()
         self.inputs.drain_events()
         state = self._symbolic(world)
         self._met(state)  # a step that failed may still have made a deadline's literal true
@@ -387,5 +406,6 @@ class Executive:
         held = world.held if world is not None else None
         while (event := self.inputs.next_event()) is not None:
             if self.watch.event_matters(event, index, held):
+                self._change_revision = max(self._change_revision, event.revision)
                 return f"world changed: {event.kind} {event.object} {event.detail}".strip()
         return self.watch.change_in(world, index, during=during) if world is not None else ""

@@ -95,3 +95,34 @@ def test_the_tool_the_plan_releases_may_fall_but_a_tool_moved_by_someone_else_re
     assert ex.world_change(1, during=True) == ""
     # before its ungrip, nobody of ours let go of it
     assert ex.world_change(0, during=True) == "world changed: moved ladle 0.400 m"
+
+
+def world_at(revision: int, facts: list[str], stamp_ns: int | None = None) -> m.WorldState:
+    world = m.WorldState(revision=revision, robot=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState(),
+                         objects=[m.ObjectState(name=o.name, pose=o.pose) for o in SCENE.objects], facts=facts)
+    world.header = m.Header(sender="mocap", seq=revision, stamp_ns=revision if stamp_ns is None else stamp_ns)
+    return world
+
+
+def test_a_replan_for_a_world_event_plans_from_a_state_that_shows_it() -> None:
+    """The event (the pot lost its soup, revision 5) can arrive before the world state of revision 5:
+    planned from revision 4 the plan would still scoop from the pot (seen in the spilled-pot episode)."""
+    ex, _ = executive()
+    ex.watch.plan = [Step.parse("move ladle loc1 pot loc1"), Step.parse("do_liquid ladle loc1 pot loc1")]
+    ex.inputs.on_world_state(world_at(4, ["has_liquid(pot)"]))
+    ex.inputs.on_world_event(m.WorldEvent(kind="fact_removed", object="pot", detail="has_liquid(pot)", revision=5))
+    assert ex.world_change(0) == "world changed: fact_removed pot has_liquid(pot)"
+    threading.Timer(0.2, ex.inputs.on_world_state, args=(world_at(5, []),)).start()
+    world = ex._world_to_plan_from()
+    assert world.revision == 5 and world.facts == []
+
+
+def test_a_replan_does_not_wait_past_effect_s_for_a_revision_a_restarted_mocap_never_reaches() -> None:
+    ex, _ = executive()
+    ex.t = Timeouts(services_s=5.0, step_s=10.0, effect_s=0.2)
+    ex.watch.plan = [Step.parse("do_liquid ladle loc1 pot loc1")]
+    ex.inputs.on_world_state(world_at(40, ["has_liquid(pot)"]))
+    ex.inputs.on_world_event(m.WorldEvent(kind="fact_removed", object="pot", detail="has_liquid(pot)", revision=41))
+    assert ex.world_change(0)
+    ex.inputs.on_world_state(world_at(3, [], stamp_ns=100))  # a restarted mocap: later, counting from 1 again
+    assert ex._world_to_plan_from().revision == 3
