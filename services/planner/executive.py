@@ -223,7 +223,7 @@ class Executive:
         """
         world = self.inputs.wait_world(self.t.world_s)
         assert world is not None  # the episode started with one, and the latest is kept
-        needed = self._change_revision
+        needed, self._change_revision = self._change_revision, 0  # one replan's wait, not every later one's
         if world.revision < needed:
             world = self.inputs.wait_world(self.t.effect_s, lambda w: w.revision >= needed) or self.inputs.world
             assert world is not None

@@ -126,3 +126,7 @@ def test_a_replan_does_not_wait_past_effect_s_for_a_revision_a_restarted_mocap_n
     assert ex.world_change(0)
     ex.inputs.on_world_state(world_at(3, [], stamp_ns=100))  # a restarted mocap: later, counting from 1 again
     assert ex._world_to_plan_from().revision == 3
+    ex.t = Timeouts(services_s=5.0, step_s=10.0, effect_s=30.0)
+    done = threading.Event()
+    threading.Thread(target=lambda: (ex._world_to_plan_from(), done.set()), daemon=True).start()
+    assert done.wait(5.0), "the next replan waited again for revision 41"
