@@ -57,6 +57,10 @@ class Port(Protocol):
     def publish(self, topic: m.Topic, msg: m.Message) -> m.Message: ...
 
 
+FACT_EVENTS = frozenset({"fact_added", "fact_removed"})
+"""World events whose replan waits for the world state that shows them (see Executive._world_to_plan_from)."""
+
+
 @dataclass
 class Timeouts:
     """Wall-clock bounds (s) on waiting for other processes; they only decide when to give up."""
@@ -218,8 +222,9 @@ class Executive:
         come first; planned from the state before it, the plan would not know the change (the pot
         spilled, and the plan still scoops from it: seen in `test_pot_spilled_before_the_scoop_ends_
         infeasible`). So planning waits, up to effect_s, for a state of at least the revision of the last
-        event that mattered. A restarted mocap counts its revisions from 1 again: after effect_s the latest
-        state is taken.
+        fact event that mattered (a moved object is judged from the latest state anyway, and a restarted
+        mocap's first states may not yet know what the robot holds). A restarted mocap counts its
+        revisions from 1 again: after effect_s the latest state is taken.
         """
         world = self.inputs.wait_world(self.t.world_s)
         assert world is not None  # the episode started with one, and the latest is kept
@@ -406,6 +411,7 @@ class Executive:
         held = world.held if world is not None else None
         while (event := self.inputs.next_event()) is not None:
             if self.watch.event_matters(event, index, held):
-                self._change_revision = max(self._change_revision, event.revision)
+                if event.kind in FACT_EVENTS:  # a fact shows only in the state; a pose is decided from it anyway
+                    self._change_revision = max(self._change_revision, event.revision)
                 return f"world changed: {event.kind} {event.object} {event.detail}".strip()
         return self.watch.change_in(world, index, during=during) if world is not None else ""
