@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields, replace
 
 from services.kernel import stretch as sm
 from services.kernel.messages import ArmState, BaseState, Trajectory
+from services.kernel.pose import wrap_angle
 from services.kernel.scene import Scene
 
 TIMEOUT_MARGIN = 1.5
@@ -102,7 +103,7 @@ def trajectory_duration_s(start: BaseState, arm: ArmState, trajectory: Trajector
             total += _turn_s(theta, heading, profile) + travel_time_s(distance, profile.base_m_s,
                                                                       profile.base_accel_m_s2)
             x, y, theta = wx, wy, heading
-        if abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta))) > TURN_IN_PLACE_MIN_RAD:
+        if abs(wrap_angle(wtheta - theta)) > TURN_IN_PLACE_MIN_RAD:
             total += _turn_s(theta, wtheta, profile)  # the turn to the waypoint's own heading
             theta = wtheta
     if trajectory.base:

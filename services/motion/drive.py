@@ -20,6 +20,7 @@ import numpy as np
 
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
+from services.kernel.pose import wrap_angle
 from services.motion.arm import ARM_CLEARANCE_M, Carried, base_box, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 
@@ -30,10 +31,6 @@ TURN_ARC_M = 2 * ARM_CLEARANCE_M
 thinner than that (plus the arm boxes' bloat) could otherwise pass between them."""
 TURN_GROUP = 8
 """Headings of a turn ruled out together by one bloated test (see turn_hit)."""
-
-
-def _wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 def _angle_diff(a: float, b: float) -> float:
@@ -133,7 +130,7 @@ def turn_hit(
 
 
 DriveMemo = dict[tuple, "str | None"]
-"""Answers of turn and straight-drive checks already made, by their exact inputs (see drive_hit)."""
+"""Answers of turn and straight-drive checks already made, by their exact inputs (see drive_route)."""
 
 
 LONG_TURN_PARTS = 3
@@ -186,7 +183,7 @@ def drive_route(
         if remembered(("turn_long", x, y, a, b),
                       lambda: turn_hit(world, x, y, a, b, arm, carried, exclude, delta=long)) is not None:
             return [], hit
-        return [(x, y, _wrap(a + long * k / LONG_TURN_PARTS)) for k in range(1, LONG_TURN_PARTS + 1)], None
+        return [(x, y, wrap_angle(a + long * k / LONG_TURN_PARTS)) for k in range(1, LONG_TURN_PARTS + 1)], None
 
     out: Path = [path[0]]
     x, y, heading = path[0]
@@ -217,14 +214,3 @@ def drive_route(
         out.append((qx, qy, qtheta))
     return out, None
 
-
-def drive_hit(
-    world: CollisionWorld,
-    path: Path,
-    arm: tuple[float, float],
-    carried: Carried | None,
-    exclude: frozenset[str],
-    memo: DriveMemo | None = None,
-) -> str | None:
-    """The first obstacle the tucked arm hits driving ``path`` as :func:`drive_route` would have it driven."""
-    return drive_route(world, path, arm, carried, exclude, memo)[1]

@@ -21,7 +21,7 @@ from shapely.geometry.base import BaseGeometry
 
 from services.kernel import messages as m
 from services.kernel import stretch as st
-from services.kernel.pose import transform_point
+from services.kernel.pose import transform_point, wrap_angle
 from services.kernel.scene import SceneObject
 from services.kernel.speed_profile import TURN_IN_PLACE_MIN_RAD
 
@@ -66,8 +66,7 @@ def _poses(start: m.BaseState, waypoints: list[tuple[float, float, float]]) -> l
             n = max(1, math.ceil(distance / STEP_M))
             poses.extend(m.BaseState(x + (wx - x) * k / n, y + (wy - y) * k / n, theta) for k in range(1, n + 1))
             x, y = wx, wy
-        turned = abs(math.atan2(math.sin(wtheta - theta), math.cos(wtheta - theta)))
-        if index == len(waypoints) - 1 or turned > TURN_IN_PLACE_MIN_RAD:
+        if index == len(waypoints) - 1 or abs(wrap_angle(wtheta - theta)) > TURN_IN_PLACE_MIN_RAD:
             turn_to(wtheta)
     return poses
 

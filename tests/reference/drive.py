@@ -69,15 +69,14 @@ class Lattice:
         self.region = reachable_region(snap.derived.free_space, (start.x, start.y))
         shapely.prepare(self.region)
         self.skip = problem.exclude
+        self.turn_step = min(TURN_STEP_RAD, TURN_ARC_M / _reach_m(problem, arm))
 
     def xy(self, i: int, j: int) -> tuple[float, float]:
         return self.start.x + i * LATTICE_M, self.start.y + j * LATTICE_M
 
     def _turn_clear(self, x: float, y: float, a: float, b: float) -> bool:
         """Turning in place from heading a by the signed angle b - a (not wrapped) touches nothing."""
-        reach = _reach_m(self.problem, self.arm)
-        step = min(TURN_STEP_RAD, TURN_ARC_M / reach)
-        n = max(1, math.ceil(abs(b - a) / step))
+        n = max(1, math.ceil(abs(b - a) / self.turn_step))
         return all(_static_hit(self.world, m.BaseState(x, y, a + (b - a) * k / n), self.arm,
                                self.problem.carried, self.skip) is None for k in range(n + 1))
 
