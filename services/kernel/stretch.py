@@ -81,8 +81,26 @@ ARM_TUBE_BACK_Y_M = 0.10
 GRIPPER_BOX_X_M = (-0.066, 0.019)
 GRIPPER_BOX_Y_M = (0.128, 0.366)
 GRIPPER_BOX_Z_OFFSET_M = (0.008, 0.164)
-"""Box around wrist, gripper body and open fingers (link_wrist_yaw .. fingertips): x in the
-base frame, y as distance along -y at zero extension, z above the lift value."""
+"""Box around the gripper body and the closed fingers (link_gripper .. fingertips): x in the
+base frame, y as distance along -y at zero extension, z above the lift value. Opening, the fingers
+reach across x past it: FINGERS_BOX."""
+FINGERS_BOX_Y_M = (0.188, 0.366)
+FINGERS_BOX_Z_OFFSET_M = (0.008, 0.124)
+"""The fingers' and fingertips' bounds at every aperture, y and z as the gripper box's; their x bounds
+are fingers_box_x(aperture)."""
+FINGER_HALF_SPANS_M = (0.041, 0.044, 0.047, 0.050, 0.053, 0.057, 0.062, 0.067, 0.073, 0.079, 0.084)
+"""How far the fingers (and fingertips) reach across x either side of GRIPPER_OFFSET_X_M at apertures of
+0, 0.01, .., 0.1 m: the URDF's, rounded up to the millimetre. Between knots fingers_box_x interpolates,
+within 1.1 mm of the URDF's span and never inside it (tests/motion/test_arm_model.py). Opened to 0.1 m
+the fingertips reach 4.3 cm past the closed gripper box on either side."""
+FINGER_APERTURE_STEP_M = 0.01
+
+WRIST_BOX_X_M = (-0.094, 0.001)
+WRIST_BOX_Y_M = (0.118, 0.172)
+WRIST_BOX_Z_OFFSET_M = (0.118, 0.225)
+"""Box around the wrist mount, between the arm tube's front end and the gripper box: the front plate of
+link_arm_l0 (to x = 0.001), link_wrist_yaw (up to 0.202 above the lift) and link_puller (to x = -0.094).
+Neither the tube (x up to -0.075) nor the gripper box (up to 0.164, x from -0.066) covers them."""
 
 BASE_HEIGHT_M = 0.18
 """Top of the base's body above the floor (drawn by the viewer)."""
@@ -132,6 +150,13 @@ def world_to_base(base: BaseState, point_world: np.ndarray) -> np.ndarray:
 def gripper_position(base: BaseState, lift_m: float, extension_m: float) -> np.ndarray:
     """World position (3,) of the gripper point for a base pose, lift and extension."""
     return base_to_world(base, gripper_in_base(lift_m, extension_m))
+
+
+def fingers_box_x(aperture_m: float) -> tuple[float, float]:
+    """The fingers box's x bounds (base frame) with the fingers open to ``aperture_m``."""
+    knots = np.arange(len(FINGER_HALF_SPANS_M)) * FINGER_APERTURE_STEP_M
+    half = float(np.interp(aperture_m, knots, FINGER_HALF_SPANS_M))
+    return GRIPPER_OFFSET_X_M - half, GRIPPER_OFFSET_X_M + half
 
 
 def grip_width_m(obj: SceneObject) -> float:

@@ -54,12 +54,15 @@ Case = Literal["reach", "place", "retract"]
 class Carried:
     """The held object as part of the arm, relative to the gripper point in the base frame.
 
-    vertices_m: (N, 3) hull vertices of its geometry; tip_m: (3,) the tool tip (t_x, t_y, t_z).
+    vertices_m: (N, 3) hull vertices of its geometry; tip_m: (3,) the tool tip (t_x, t_y, t_z);
+    aperture_m: how far the fingers are open around it.
     """
 
     name: str
     vertices_m: np.ndarray
     tip_m: np.ndarray
+    aperture_m: float = st.GRIPPER_MAX_M
+    """The fingers' aperture closed on it (its grip width)."""
     sweeps: dict[tuple[float, float, float], Hull | None] = field(
         default_factory=dict, compare=False, repr=False
     )
@@ -174,12 +177,23 @@ def base_box(
     return Query(lo, hi, make)
 
 
+ROBOT_PARTS = 4
+"""How many volumes robot_queries gives: the arm tube, the wrist mount, the gripper, its fingers."""
+
+
+def aperture_of(carried: Carried | None) -> float:
+    """The fingers' aperture while the arm moves: closed on the held object, else open (every step
+    without one opens the gripper before it moves)."""
+    return carried.aperture_m if carried is not None else st.GRIPPER_MAX_M
+
+
 def robot_queries(
     base: BaseState, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0,
-    clearance_m: float = ARM_CLEARANCE_M,
+    clearance_m: float = ARM_CLEARANCE_M, aperture_m: float = st.GRIPPER_MAX_M,
 ) -> list[Query]:
-    """Swept volumes of the arm tube and the gripper moving from (lift, ext) a to b
-    (or, with forward_m, held at a while the base drives forward_m along its +x), bloated by clearance_m."""
+    """Swept volumes of the arm tube, the wrist mount, the gripper and its fingers (open to ``aperture_m``)
+    moving from (lift, ext) a to b (or, with forward_m, held at a while the base drives forward_m
+    along its +x), bloated by clearance_m."""
     c = clearance_m
     f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
@@ -190,13 +204,26 @@ def robot_queries(
         (-(st.ARM_TUBE_FRONT_Y_M + d_hi) - c, -st.ARM_TUBE_BACK_Y_M),
         (z_lo + st.ARM_TUBE_Z_OFFSET_M[0] - c, z_hi + st.ARM_TUBE_Z_OFFSET_M[1] + c),
     )
+    wrist = base_box(
+        base,
+        (st.WRIST_BOX_X_M[0] - c, st.WRIST_BOX_X_M[1] + c + f),
+        (-(st.WRIST_BOX_Y_M[1] + d_hi) - c, -(st.WRIST_BOX_Y_M[0] + d_lo) + c),
+        (z_lo + st.WRIST_BOX_Z_OFFSET_M[0] - c, z_hi + st.WRIST_BOX_Z_OFFSET_M[1] + c),
+    )
     gripper = base_box(
         base,
         (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c + f),
         (-(st.GRIPPER_BOX_Y_M[1] + d_hi) - c, -(st.GRIPPER_BOX_Y_M[0] + d_lo) + c),
         (z_lo + st.GRIPPER_BOX_Z_OFFSET_M[0] - c, z_hi + st.GRIPPER_BOX_Z_OFFSET_M[1] + c),
     )
-    return [tube, gripper]
+    x_lo, x_hi = st.fingers_box_x(aperture_m)
+    fingers = base_box(
+        base,
+        (x_lo - c, x_hi + c + f),
+        (-(st.FINGERS_BOX_Y_M[1] + d_hi) - c, -(st.FINGERS_BOX_Y_M[0] + d_lo) + c),
+        (z_lo + st.FINGERS_BOX_Z_OFFSET_M[0] - c, z_hi + st.FINGERS_BOX_Z_OFFSET_M[1] + c),
+    )
+    return [tube, wrist, gripper, fingers]
 
 
 def tool_query(
@@ -236,11 +263,12 @@ def segment_hit(
     unbloated: obstacles the arm is checked against without ARM_CLEARANCE_M (see margin_contacts).
     """
     hits = []
-    hit = world.first_hit(robot_queries(base, a, b), exclude | unbloated)
+    aperture = aperture_of(carried)
+    hit = world.first_hit(robot_queries(base, a, b, aperture_m=aperture), exclude | unbloated)
     if hit:
         hits.append(hit)
     for name in sorted(unbloated - exclude):
-        if world.first_hit(robot_queries(base, a, b, clearance_m=0.0), only=name):
+        if world.first_hit(robot_queries(base, a, b, clearance_m=0.0, aperture_m=aperture), only=name):
             hits.append(name)
     if carried is not None:
         tool = tool_query(base, carried, a, b)
@@ -258,7 +286,8 @@ def segment_hit(
 
 
 def margin_contacts(
-    world: CollisionWorld, base: BaseState, arm: tuple[float, float], exclude: frozenset[str]
+    world: CollisionWorld, base: BaseState, arm: tuple[float, float], exclude: frozenset[str],
+    aperture_m: float = st.GRIPPER_MAX_M,
 ) -> frozenset[str]:
     """Obstacles the arm at rest at ``arm`` is within ARM_CLEARANCE_M of, but does not touch.
 
@@ -270,9 +299,10 @@ def margin_contacts(
     the margin: still against the arm's real volume, so an arm truly in contact stays stuck.
     """
     found: set[str] = set()
-    while hit := world.first_hit(robot_queries(base, arm, arm), exclude | found):
+    while hit := world.first_hit(robot_queries(base, arm, arm, aperture_m=aperture_m), exclude | found):
         found.add(hit)
-    touching = {name for name in found if world.first_hit(robot_queries(base, arm, arm, clearance_m=0.0), only=name)}
+    touching = {name for name in found
+                if world.first_hit(robot_queries(base, arm, arm, clearance_m=0.0, aperture_m=aperture_m), only=name)}
     return frozenset(found - touching)
 
 
@@ -389,19 +419,20 @@ def clear_height(
         levels = []
 
     tool_exclude = exclude | {carried.name} if carried is not None else exclude
+    aperture = aperture_of(carried)
 
     def volume(z: float, index: int) -> Query | None:
         """Volume ``index`` of those segment_hit checks for the extension at height z: the arm tube,
-        the gripper, the held tool (None: it has no volume)."""
-        if index < 2:
-            return robot_queries(turned, (z, d0), (z, d_goal))[index]
+        the wrist, the gripper, the fingers, the held tool (None: it has no volume)."""
+        if index < ROBOT_PARTS:
+            return robot_queries(turned, (z, d0), (z, d_goal), aperture_m=aperture)[index]
         assert carried is not None
         return tool_query(turned, carried, (z, d0), (z, d_goal))
 
     def extension(z: float) -> list[tuple[Query, frozenset[str]]]:
         """The volumes at height z, each with what it ignores."""
-        out = [(q, exclude) for q in robot_queries(turned, (z, d0), (z, d_goal))]
-        if carried is not None and (tool := volume(z, 2)) is not None:
+        out = [(q, exclude) for q in robot_queries(turned, (z, d0), (z, d_goal), aperture_m=aperture)]
+        if carried is not None and (tool := volume(z, ROBOT_PARTS)) is not None:
             out.append((tool, tool_exclude))
         return out
 
@@ -477,7 +508,7 @@ def retract_waypoints(
         )
     first_hit = ""
     rise_from = (min(z0 + unchecked_rise_m, z_r), d0)
-    unbloated = margin_contacts(collision_world, base, rise_from, exclude | rise_exclude)
+    unbloated = margin_contacts(collision_world, base, rise_from, exclude | rise_exclude, aperture_of(carried))
     while z_r <= st.LIFT_MAX_M + 1e-9:
         hit = segment_hit(collision_world, base, (z_r, d0), (z_r, d_safe), carried, exclude) or segment_hit(
             collision_world,

@@ -21,7 +21,7 @@ import numpy as np
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
 from services.kernel.pose import wrap_angle
-from services.motion.arm import ARM_CLEARANCE_M, Carried, base_box, robot_queries, tool_query
+from services.motion.arm import ARM_CLEARANCE_M, Carried, aperture_of, base_box, robot_queries, tool_query
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
@@ -46,7 +46,7 @@ def _static_hit(
     forward_m: float = 0.0,
 ) -> str | None:
     hits = []
-    hit = world.first_hit(robot_queries(base, arm, arm, forward_m), exclude)
+    hit = world.first_hit(robot_queries(base, arm, arm, forward_m, aperture_m=aperture_of(carried)), exclude)
     if hit:
         hits.append(hit)
     if carried is not None:
@@ -62,7 +62,7 @@ def _turn_radius(x: float, y: float, arm: tuple[float, float], carried: Carried 
     """(radius, z_lo, z_hi): the disc about (x, y) that the tucked arm and the held tool sweep turning, and
     the heights they span (their boxes at one heading, whose corners are the farthest points)."""
     base = BaseState(x, y, 0.0)
-    queries = robot_queries(base, arm, arm)
+    queries = robot_queries(base, arm, arm, aperture_m=aperture_of(carried))
     if carried is not None:
         tool = tool_query(base, carried, arm, arm)
         if tool is not None:
@@ -76,7 +76,8 @@ def _group_hit(world: CollisionWorld, base: BaseState, arm: tuple[float, float],
                exclude: frozenset[str], bloat_m: float) -> bool:
     """Whether anything lies within ``bloat_m`` of the arm or the held tool's box at ``base``: a superset of
     what the headings within bloat_m / radius of it touch (a point at radius r turns by at most r * angle)."""
-    if world.first_hit(robot_queries(base, arm, arm, clearance_m=ARM_CLEARANCE_M + bloat_m), exclude):
+    if world.first_hit(robot_queries(base, arm, arm, clearance_m=ARM_CLEARANCE_M + bloat_m,
+                                   aperture_m=aperture_of(carried)), exclude):
         return True
     if carried is None:
         return False

@@ -110,7 +110,8 @@ def _hitter(snap: Snapshot, carried: Any, best: dict[str, Any], sweep: list[list
     world = snap.derived.collision
     base = BaseState(best["x"], best["y"], best["theta"])
     for a, b in zip(sweep, sweep[1:], strict=False):
-        if world.first_hit(robot_queries(base, tuple(a), tuple(b)), frozenset(), only=obstacle):
+        if world.first_hit(robot_queries(base, tuple(a), tuple(b), aperture_m=carried.aperture_m), frozenset(),
+                           only=obstacle):
             return "arm"
         tool = tool_query(base, carried, tuple(a), tuple(b))
         if tool is not None and world.first_hit([tool], frozenset(), only=obstacle):

@@ -85,10 +85,11 @@ class Snapshot:
         """``geom`` held in the gripper as it is now, at grasp location k (None: no tip offset)."""
         grip = st.gripper_in_base(*self.arm)
         verts = np.array([st.world_to_base(self.base, v) for v in geom.vertices()]) - grip
+        aperture = st.grip_width_m(geom.obj)
         if k is None:
-            return Carried(geom.name, verts, np.zeros(3))
+            return Carried(geom.name, verts, np.zeros(3), aperture)
         tip = st.world_to_base(self.base, geom.to_world(tool_tip_local(geom.obj, k))) - grip
-        return Carried(geom.name, verts, tip)
+        return Carried(geom.name, verts, tip, aperture)
 
     def carried(self) -> Carried | None:
         """The held object as part of the arm, from the snapshot (None when nothing is held)."""

@@ -37,7 +37,8 @@ def _robot_outline(base: m.BaseState, extension_m: float) -> shapely.Polygon:
     """The robot seen from above at one pose: the base's footprint and the arm out to ``extension_m``."""
     x0, x1 = st.BASE_FOOTPRINT_X_M
     y0, y1 = st.BASE_FOOTPRINT_Y_M
-    ax0, ax1 = min(st.ARM_TUBE_X_M[0], st.GRIPPER_BOX_X_M[0]), max(st.ARM_TUBE_X_M[1], st.GRIPPER_BOX_X_M[1])
+    fingers = st.fingers_box_x(st.GRIPPER_MAX_M)  # open: the widest the gripper gets
+    ax0, ax1 = min(st.ARM_TUBE_X_M[0], fingers[0]), max(st.ARM_TUBE_X_M[1], st.GRIPPER_BOX_X_M[1], fingers[1])
     reach = st.GRIPPER_BOX_Y_M[1] + max(extension_m, 0.0)
     base_box = shapely.box(x0, y0, x1, y1)
     arm_box = shapely.box(ax0, -reach, ax1, -st.ARM_TUBE_BACK_Y_M)

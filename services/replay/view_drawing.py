@@ -289,8 +289,8 @@ class EpisodeView:
                                                        quaternion=quat_from_yaw(base.theta)))
         if self._changed("world/robot/lift", (arm.lift_m,)):
             self.rec.log("world/robot/lift", rr.Transform3D(translation=(0.0, 0.0, arm.lift_m)))
-        if self._changed("world/robot/lift/*", (arm.extension_m,)):
-            for name, box in g.lift_boxes(arm.extension_m).items():
+        if self._changed("world/robot/lift/*", (arm.extension_m, arm.gripper_m)):
+            for name, box in g.lift_boxes(arm.extension_m, arm.gripper_m).items():
                 self.rec.log(f"world/robot/lift/{name}", _boxes([box], g.ROBOT_COLORS[name]))
         if self.urdf is None or not self._changed("world/robot/urdf/*", (arm.lift_m, arm.extension_m, arm.gripper_m)):
             return

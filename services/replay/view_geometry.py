@@ -62,11 +62,12 @@ def robot_static_boxes() -> dict[str, Box]:
     }
 
 
-def lift_boxes(extension_m: float) -> dict[str, Box]:
+def lift_boxes(extension_m: float, aperture_m: float = st.GRIPPER_MAX_M) -> dict[str, Box]:
     """Parts that ride the lift, in the lift frame (base frame raised by the lift height).
 
-    carriage: the block around the mast; arm: the telescoping tube out to the extension;
-    gripper: wrist, gripper and fingers at the end of the arm.
+    carriage: the block around the mast; arm: the telescoping tube out to the extension; wrist: the
+    wrist mount at its end; gripper: the gripper with its fingers closed; fingers: the fingers open to
+    ``aperture_m`` (the planner's boxes).
     """
     z0, z1 = st.ARM_TUBE_Z_OFFSET_M
     tube_x = st.ARM_TUBE_X_M
@@ -75,9 +76,14 @@ def lift_boxes(extension_m: float) -> dict[str, Box]:
         "carriage": box_from_bounds((tube_x[0] - 0.05, tube_x[1] + 0.02), (-0.08, 0.06),
                                     (z0 - 0.04, z1 + 0.04)),
         "arm": box_from_bounds(tube_x, (-(st.ARM_TUBE_FRONT_Y_M + ext), -st.ARM_TUBE_BACK_Y_M), (z0, z1)),
+        "wrist": box_from_bounds(st.WRIST_BOX_X_M, (-(st.WRIST_BOX_Y_M[1] + ext), -(st.WRIST_BOX_Y_M[0] + ext)),
+                                 st.WRIST_BOX_Z_OFFSET_M),
         "gripper": box_from_bounds(st.GRIPPER_BOX_X_M,
                                    (-(st.GRIPPER_BOX_Y_M[1] + ext), -(st.GRIPPER_BOX_Y_M[0] + ext)),
                                    st.GRIPPER_BOX_Z_OFFSET_M),
+        "fingers": box_from_bounds(st.fingers_box_x(aperture_m),
+                                   (-(st.FINGERS_BOX_Y_M[1] + ext), -(st.FINGERS_BOX_Y_M[0] + ext)),
+                                   st.FINGERS_BOX_Z_OFFSET_M),
     }
 
 
@@ -157,7 +163,9 @@ ROBOT_COLORS: dict[str, Rgba] = {  # light enough to stand out on the viewer's d
     "mast": (150, 155, 170, 255),
     "carriage": (175, 180, 195, 255),
     "arm": (205, 210, 220, 255),
+    "wrist": (205, 210, 220, 255),
     "gripper": (230, 90, 200, 255),  # the colour of the gripper waypoints it follows
+    "fingers": (230, 90, 200, 255),
 }
 COLLISION: Rgba = (235, 40, 40, 255)
 """A link in collision, the contact points and the collision lane of the timeline."""

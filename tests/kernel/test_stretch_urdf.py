@@ -64,8 +64,8 @@ def test_closed_fingertips_meet_at_the_grasp_center():
 def test_the_planners_box_numbers_are_the_urdf_hull_bounds():
     """services/motion/stretch.py cites this URDF: its base footprint and gripper box are these hulls' bounds.
 
-    The gripper box is the closed fingers' (opened to 0.1 m the fingertips reach 4.3 cm further
-    across; the README lists where the two models differ).
+    The gripper box is the closed fingers'; the open fingers are stretch.FINGERS_BOX
+    (tests/motion/test_arm_model.py checks every arm link against the planner's boxes).
     """
     lift = 0.4
     poses = MODEL.link_poses((0.0, 0.0, 0.0), lift, 0.0, 0.0)

@@ -2,8 +2,9 @@
 
 Written apart from the planner on purpose: no FCL, no swept volumes, no bloat. It
 replays the trajectory in 5 mm steps (pre_arm at the start pose, then the arm at the end
-pose), places the arm tube, the gripper box and the held object (as oriented boxes) and
-tests each against every obstacle slab with the separating axis theorem. The
+pose), places the arm tube, the wrist mount, the gripper box (the fingers as open as the step has
+them) and the held object (as oriented boxes) and tests each against every obstacle slab with the
+separating axis theorem. The
 exemptions are the primitives' contract (see services.motion.primitives), not the
 planner's code: the target while the gripper closes around it, the destination for the
 held tool (its tip is tested as a point instead), the released object while the fingers
@@ -99,8 +100,9 @@ def base_matrix(base: m.BaseState) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def robot_boxes(base: m.BaseState, z: float, d: float) -> list[OBB]:
-    """Arm tube and gripper box (unbloated) from the Stretch model's dimensions."""
+def robot_boxes(base: m.BaseState, z: float, d: float, aperture: float = st.GRIPPER_MAX_M) -> list[OBB]:
+    """Arm tube, wrist mount, gripper and fingers boxes (unbloated, the fingers open to ``aperture``) from
+    the Stretch model's dimensions."""
     rot = base_matrix(base)
     out = []
     for xs, ys, zs in (
@@ -110,9 +112,19 @@ def robot_boxes(base: m.BaseState, z: float, d: float) -> list[OBB]:
             (z + st.ARM_TUBE_Z_OFFSET_M[0], z + st.ARM_TUBE_Z_OFFSET_M[1]),
         ),
         (
+            st.WRIST_BOX_X_M,
+            (-(st.WRIST_BOX_Y_M[1] + d), -(st.WRIST_BOX_Y_M[0] + d)),
+            (z + st.WRIST_BOX_Z_OFFSET_M[0], z + st.WRIST_BOX_Z_OFFSET_M[1]),
+        ),
+        (
             st.GRIPPER_BOX_X_M,
             (-(st.GRIPPER_BOX_Y_M[1] + d), -(st.GRIPPER_BOX_Y_M[0] + d)),
             (z + st.GRIPPER_BOX_Z_OFFSET_M[0], z + st.GRIPPER_BOX_Z_OFFSET_M[1]),
+        ),
+        (
+            st.fingers_box_x(aperture),
+            (-(st.FINGERS_BOX_Y_M[1] + d), -(st.FINGERS_BOX_Y_M[0] + d)),
+            (z + st.FINGERS_BOX_Z_OFFSET_M[0], z + st.FINGERS_BOX_Z_OFFSET_M[1]),
         ),
     ):
         centre_b = np.array([sum(xs) / 2, sum(ys) / 2, sum(zs) / 2])
@@ -152,6 +164,12 @@ def check_reply(reply: m.MotionReply) -> list[str]:
             and st.ARM_MIN_M - 1e-6 <= d <= st.ARM_MAX_M + 1e-6
         ):
             problems.append(f"waypoint {(z, d)} outside the joint limits")
+    # the fingers' aperture while the arm and base move: a gripper that moves first is at its commanded
+    # aperture throughout; one that moves last has been at both
+    if traj.gripper_m is not None and traj.gripper_first:
+        aperture = traj.gripper_m
+    else:
+        aperture = max(world.arm.gripper_m, traj.gripper_m or 0.0)
     held = world.held  # what moves with the gripper during this step
     if kind == "grip":
         held = args[0]
@@ -219,7 +237,7 @@ def check_reply(reply: m.MotionReply) -> list[str]:
             rising_out = (phase == "pre" and seg == 0) or (kind == "grip" and seg == 0)
             if start_tip_container and (rising_out or kind.startswith(("do_", "cease_"))):
                 exempt_tool.add(start_tip_container)  # rising out of / holding still in the container
-            rb = robot_boxes(base, z, d)
+            rb = robot_boxes(base, z, d, aperture)
             tool = None
             grip = gripper_world(base, z, d)
             if held_obb is not None:
@@ -276,7 +294,7 @@ def check_reply(reply: m.MotionReply) -> list[str]:
             tool = OBB(grip + rot @ held_obb[0], rot @ held_obb[1], held_obb[2])
         for name, parts in obstacles.items():
             for part in parts:
-                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg)) or (
+                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg, aperture)) or (
                     tool is not None and overlap(tool, part)
                 ):
                     problems.append(f"driving at ({pose.x:.2f}, {pose.y:.2f}, {pose.theta:.2f}) hits {name}")

@@ -45,7 +45,10 @@ def test_an_impossible_seconds_deadline_names_it_and_the_best_time(scene) -> Non
     result = plan_feasible(s, CHECK, mode="paper")
     assert result.status == "infeasible" and not result.plan
     assert "no plan meets deadline has_liquid(bowl) within 30 s" in result.reason
-    tried = [float(it.reason.split(", ")[-1].rstrip(" s")) for it in result.iterations]
+    # the plans the motion check passed, each missing the deadline at its time (others failed a step)
+    tried = [float(it.reason.split(", ")[-1].rstrip(" s")) for it in result.iterations
+             if it.reason.startswith("deadline: ")]
+    assert len(tried) >= 2
     assert f"best plan found reaches it at {min(tried):.1f} s" in result.reason
 
 
