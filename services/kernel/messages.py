@@ -149,7 +149,9 @@ class WorldState(Message):
 
     facts are ground PDDL atoms such as "has_liquid(ladle)" and "inside(ladle,pot)".
     held is the object the robot holds (None when empty), held_loc its grasp location
-    index from 1.
+    index from 1. robot_stamp_ns is the stamp of the bridge's robot state that the arm and the held
+    object come from (0: none yet): the frames and the robot state arrive on different keys, so a
+    state stamped after a command ended may still carry the arm from before (see Executive._execute).
     """
 
     revision: int
@@ -159,6 +161,7 @@ class WorldState(Message):
     facts: list[str]
     held: str | None = None
     held_loc: int | None = None
+    robot_stamp_ns: int = 0
 
 
 class WorldEvent(Message):

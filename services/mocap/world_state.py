@@ -94,6 +94,7 @@ class WorldStateEstimator:
         self._frame_ns: int | None = None
         self._moving: bool | None = None
         self._settle_at_ns: int | None = None
+        self._robot_stamp_ns = 0
         self._robot_seen = False
         self._found_again: set[str] = set()
         self._moved_at_ns: dict[str, int] = {}
@@ -141,6 +142,7 @@ class WorldStateEstimator:
     def on_robot_state(self, state: m.RobotState) -> Update:
         """The bridge's robot state: arm, held object; the base too until mocap sees the robot."""
         self.robot.arm = state.arm
+        self._robot_stamp_ns = state.header.stamp_ns
         self.robot.held = state.held
         self.robot.held_loc = state.held_loc
         if self._moving is not None and state.moving != self._moving:
@@ -256,7 +258,7 @@ class WorldStateEstimator:
                    for n in self._live_names()]
         return m.WorldState(revision=self.revision, robot=self.robot.base, arm=self.robot.arm,
                             objects=objects, facts=list(self.facts), held=self.robot.held,
-                            held_loc=self.robot.held_loc)
+                            held_loc=self.robot.held_loc, robot_stamp_ns=self._robot_stamp_ns)
 
     def _poses_changed(self, old: m.WorldState, new: m.WorldState) -> bool:
         ob, nb = old.robot, new.robot

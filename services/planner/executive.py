@@ -303,8 +303,11 @@ class Executive:
             self.deadlines.command_ran(start_ns, end_ns if ended else max(end_ns, world_stamp(self.inputs.world, 0)))
         if not isinstance(done, int):
             return done
-        # The world as mocap saw it once the step had ended; the effect must show in it.
-        observed = self.inputs.wait_world(self.t.catch_up_s, lambda w: w.header.stamp_ns >= done)
+        # The world as mocap saw it once the step had ended, the arm's too (the bridge's state of the tick
+        # the step ended in; one from before is a few millimetres short: CI saw the next step planned from
+        # an arm still 3.4 mm out, and two runs of demo 1 sent different commands); the effect must show in it.
+        observed = self.inputs.wait_world(self.t.catch_up_s,
+                                          lambda w: w.header.stamp_ns >= done and w.robot_stamp_ns >= done)
         if observed is None:
             return EpisodeEnd("failed",
                               f"mocap showed no world state after '{step}' within {self.t.catch_up_s:.0f} s")
