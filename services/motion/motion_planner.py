@@ -7,6 +7,7 @@ be planned gives an infeasible reply with its stage and reason, never an excepti
 
 from __future__ import annotations
 
+import numpy as np
 import shapely
 
 from services.kernel import stretch as st
@@ -19,10 +20,14 @@ from services.motion.world_model import cached_world
 
 START_TOLERANCE_M = 0.005
 """How far outside its range a measured joint may be (encoder and mocap noise) before the start is refused."""
+HELD_GAP_M = 0.10
+"""How far the gripper point may be from the held object's bounding box (the fingers are on it; mocap and
+the arm's kinematics may disagree by a few centimetres) before the start is refused."""
 
 
 def check_start(snap: Snapshot) -> None:
-    """The robot must start where it can be: inside the room, with its joints in their ranges.
+    """The robot must start where it can be: inside the room, with its joints in their ranges, holding what it
+    holds in its fingers.
 
     A trajectory from an impossible start would be refused by the bridge (or worse, not),
     so the answer is "infeasible from here" with the reason, not a trajectory.
@@ -38,6 +43,18 @@ def check_start(snap: Snapshot) -> None:
         (lo_z, hi_z), (lo_d, hi_d) = limits["lift_m"], limits["extension_m"]
         raise StepInfeasible("start", f"the arm at lift {lift_m:.3f} m, extension {extension_m:.3f} m is outside "
                              f"its ranges (lift {lo_z}..{hi_z} m, extension {lo_d}..{hi_d} m)")
+    if snap.held is not None and snap.held in snap.derived.geoms:
+        geom = snap.derived.geoms[snap.held]
+        p = geom.obj.properties
+        grip = st.gripper_position(base, lift_m, extension_m)
+        local = np.linalg.solve(geom.transform, np.append(grip, 1.0))[:3]
+        nearest = np.clip(local, [-p.length / 2, -p.width / 2, 0.0], [p.length / 2, p.width / 2, p.height])
+        gap = float(np.linalg.norm(local - nearest))
+        if gap > HELD_GAP_M:
+            # held 3 m away, the object would be planned as a 3 m lever on the arm that hits everything, and
+            # the search would try every base pose (25 s) to say so
+            raise StepInfeasible("start", f"the robot holds {snap.held}, but it is {gap:.2f} m from the gripper "
+                                 f"(more than {HELD_GAP_M} m): the held object's pose and the arm's disagree")
 
 
 def plan_motion(request: MotionRequest) -> MotionReply:

@@ -137,10 +137,21 @@ def test_goal_inside_a_closed_cabinet_is_arm_collision():
 def test_do_and_cease_need_the_tip_at_the_other_object():
     objects = [
         box("pot", 2.0, 2.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid"}]),
-        ladle(1.0, 1.0, 0.0),
+        ladle(0.6, 0.15, 0.21),  # in the fingers: the default world's gripper is at (0.479, 0.15, 0.226)
     ]
     reply = plan_motion(request("do_liquid ladle loc1 pot loc1", world(objects, held="ladle", held_loc=1)))
     assert not reply.feasible and reply.stage == "not_at_target" and reply.object == "pot"
+
+
+def test_a_held_object_away_from_the_fingers_is_a_refused_start():
+    """Found by the fuzz test: a world holding the ladle where it lies on its table, 3.5 m from the gripper,
+    was planned as a 3.5 m lever on the arm, and the base-pose search tried all 901 poses (25 s)."""
+    objects = [box("pot", 2.0, 2.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid"}]),
+               ladle(1.0, 1.0, 0.0)]
+    reply = plan_motion(request("move ladle loc1 pot loc1", world(objects, held="ladle", held_loc=1)))
+    assert not reply.feasible and reply.stage == "start"
+    # the gripper (0.479, 0.15, 0.226) to the ladle's nearest corner (0.875, 0.985, 0.03): 0.94 m
+    assert "holds ladle, but it is 0.94 m from the gripper" in reply.reason
 
 
 MALFORMED = [
