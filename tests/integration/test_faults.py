@@ -49,9 +49,12 @@ def run_and_kill(service: str, log: Path) -> tuple[Episode, int]:
     executive) has to hear the liveliness token go while the command still runs. That is a race between
     the wall time the token takes to go and the wall time the rest of the step takes, which at --speed 0
     is as short as the machine is fast. At --speed 4 the step's 22 s of simulated time last at least
-    5.5 s of wall time whatever the load; the other kills do not race anything and run at --speed 0.
+    5.5 s of wall time whatever the load. The bridge's kill races the step's end too: at --speed 0 the drive
+    was over, and the step succeeded, before the SIGKILL landed (CI, 2026-12-17; the restarted bridge then
+    simply ran step 4, and the replan the test expects never had a cause). The other kills do not race
+    anything and run at --speed 0.
     """
-    speed = REAL_TIME_SPEED if service in ("planner", "motion") else "0"
+    speed = REAL_TIME_SPEED if service in ("planner", "motion", "bridge") else "0"
     live = LiveEpisode("soup_demo1", log, "--restart", "2", "--speed", speed)
     moment = (lambda: driving_in_step3(live)) if service == "bridge" else (lambda: live.robot_in(STEP3))
     try:
