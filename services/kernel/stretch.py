@@ -159,6 +159,14 @@ def fingers_box_x(aperture_m: float) -> tuple[float, float]:
     return GRIPPER_OFFSET_X_M - half, GRIPPER_OFFSET_X_M + half
 
 
+def gripper_reach_m(aperture_m: float, extension_m: float = 0.0) -> float:
+    """How far from the base origin the gripper's farthest corner is (in the floor plane): the gripper box's
+    or, opened wider, the fingers box's."""
+    fingers = fingers_box_x(aperture_m)
+    return max(math.hypot(max(-GRIPPER_BOX_X_M[0], GRIPPER_BOX_X_M[1]), GRIPPER_BOX_Y_M[1] + extension_m),
+               math.hypot(max(-fingers[0], fingers[1]), FINGERS_BOX_Y_M[1] + extension_m))
+
+
 def grip_width_m(obj: SceneObject) -> float:
     """The aperture a grip closes to: across the object's narrower side, as the motion planner grips."""
     return max(min(obj.properties.width, obj.properties.length), GRIPPER_MIN_M)

@@ -283,7 +283,7 @@ class BasePoseSearch:
 
     def arm_reach_m(self) -> float:
         """How far from the base centre the tucked arm (and the held tool) reach, with the clearance."""
-        reach = math.hypot(-st.fingers_box_x(aperture_of(self.carried))[0], st.FINGERS_BOX_Y_M[1])
+        reach = st.gripper_reach_m(aperture_of(self.carried))
         if self.carried is not None:
             grip = st.gripper_in_base(self.start_arm[0], self.start_arm[1])
             verts = self.carried.vertices_m[:, :2] + grip[:2]

@@ -141,3 +141,13 @@ def test_the_planned_turns_keep_clear_of_everything_past_each_heading(request_: 
     assert reply.feasible, reply.reason
     tuck = reply.trajectory.pre_arm[-1]
     assert _urdf_collisions(request_, list(reply.trajectory.base), tuck) == []
+
+
+@pytest.mark.parametrize("aperture", [0.0, 0.005, 0.03, 0.1])
+def test_the_gripper_reach_is_its_farthest_point(aperture: float) -> None:
+    """The turn checks' disc: no vertex of the gripper or the fingers lies farther from the base origin."""
+    poses = MODEL.link_poses((0.0, 0.0, 0.0), 0.5, 0.1, aperture)
+    points = np.vstack([MODEL.world_vertices(link, poses[link]) for link in ARM_LINKS[6:]])
+    farthest = float(np.max(np.hypot(points[:, 0], points[:, 1])))
+    assert farthest <= st.gripper_reach_m(aperture, 0.1) + 1e-3
+    assert st.gripper_reach_m(aperture, 0.1) - farthest < 0.02

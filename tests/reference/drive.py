@@ -101,7 +101,7 @@ class Lattice:
 def _reach_m(problem: Problem, arm: tuple[float, float]) -> float:
     """The farthest point of the tucked arm (and held tool) from the base centre, for the turn steps."""
     aperture = problem.carried.aperture_m if problem.carried is not None else st.GRIPPER_MAX_M
-    reach = math.hypot(st.fingers_box_x(aperture)[0], st.FINGERS_BOX_Y_M[1] + arm[1])
+    reach = st.gripper_reach_m(aperture, arm[1])
     if problem.carried is not None:
         verts = problem.carried.vertices_m[:, :2] + st.gripper_in_base(*arm)[:2]
         reach = max(reach, float(np.max(np.hypot(verts[:, 0], verts[:, 1]))))
