@@ -2,8 +2,8 @@
 
 Written apart from the planner on purpose: no FCL, no swept volumes, no bloat. It
 replays the trajectory in 5 mm steps (pre_arm at the start pose, then the arm at the end
-pose), places the arm tube, the wrist mount, the gripper box (the fingers as open as the step has
-them) and the held object (as oriented boxes) and tests each against every obstacle slab with the
+pose), places the arm tube, the wrist mount, the gripper, its fingers (as open as the step has them)
+and the held object (as oriented boxes) and tests each against every obstacle slab with the
 separating axis theorem. The
 exemptions are the primitives' contract (see services.motion.primitives), not the
 planner's code: the target while the gripper closes around it, the destination for the
