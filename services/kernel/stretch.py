@@ -20,7 +20,9 @@ Sources:
 
 from __future__ import annotations
 
+import functools
 import math
+from typing import NamedTuple
 
 import numpy as np
 
@@ -152,11 +154,37 @@ def gripper_position(base: BaseState, lift_m: float, extension_m: float) -> np.n
     return base_to_world(base, gripper_in_base(lift_m, extension_m))
 
 
+@functools.lru_cache(maxsize=256)
 def fingers_box_x(aperture_m: float) -> tuple[float, float]:
-    """The fingers box's x bounds (base frame) with the fingers open to ``aperture_m``."""
+    """The fingers box's x bounds (base frame) with the fingers open to ``aperture_m`` (kept per aperture: an
+    episode has a handful of them, and np.interp was a fifth of a robot_queries call)."""
     knots = np.arange(len(FINGER_HALF_SPANS_M)) * FINGER_APERTURE_STEP_M
     half = float(np.interp(aperture_m, knots, FINGER_HALF_SPANS_M))
     return GRIPPER_OFFSET_X_M - half, GRIPPER_OFFSET_X_M + half
+
+
+class ArmPart(NamedTuple):
+    """One box of the arm in the base frame at zero extension: x bounds, (far, near) distances along -y
+    (near None: the tube's back end, which stays where it is as the arm extends) and z bounds above the
+    lift. Everything but that back end moves out with the extension."""
+
+    name: str
+    x: tuple[float, float]
+    y: tuple[float, float | None]
+    z: tuple[float, float]
+
+
+@functools.lru_cache(maxsize=256)
+def arm_parts(aperture_m: float) -> tuple[ArmPart, ...]:
+    """The arm's boxes, fingers open to ``aperture_m``: the tube, the wrist mount, the gripper, the fingers
+    (the planner checks them in this order, and the viewer draws them)."""
+    return (
+        ArmPart("arm", ARM_TUBE_X_M, (ARM_TUBE_FRONT_Y_M, None), ARM_TUBE_Z_OFFSET_M),
+        ArmPart("wrist", WRIST_BOX_X_M, (WRIST_BOX_Y_M[1], WRIST_BOX_Y_M[0]), WRIST_BOX_Z_OFFSET_M),
+        ArmPart("gripper", GRIPPER_BOX_X_M, (GRIPPER_BOX_Y_M[1], GRIPPER_BOX_Y_M[0]), GRIPPER_BOX_Z_OFFSET_M),
+        ArmPart("fingers", fingers_box_x(aperture_m), (FINGERS_BOX_Y_M[1], FINGERS_BOX_Y_M[0]),
+                FINGERS_BOX_Z_OFFSET_M),
+    )
 
 
 def gripper_reach_m(aperture_m: float, extension_m: float = 0.0) -> float:

@@ -177,7 +177,7 @@ def base_box(
     return Query(lo, hi, make)
 
 
-ROBOT_PARTS = 4
+ROBOT_PARTS = len(st.arm_parts(st.GRIPPER_MAX_M))
 """How many volumes robot_queries gives: the arm tube, the wrist mount, the gripper, its fingers."""
 
 
@@ -198,32 +198,13 @@ def robot_queries(
     f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
     d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
-    tube = base_box(
-        base,
-        (st.ARM_TUBE_X_M[0] - c, st.ARM_TUBE_X_M[1] + c + f),
-        (-(st.ARM_TUBE_FRONT_Y_M + d_hi) - c, -st.ARM_TUBE_BACK_Y_M),
-        (z_lo + st.ARM_TUBE_Z_OFFSET_M[0] - c, z_hi + st.ARM_TUBE_Z_OFFSET_M[1] + c),
-    )
-    wrist = base_box(
-        base,
-        (st.WRIST_BOX_X_M[0] - c, st.WRIST_BOX_X_M[1] + c + f),
-        (-(st.WRIST_BOX_Y_M[1] + d_hi) - c, -(st.WRIST_BOX_Y_M[0] + d_lo) + c),
-        (z_lo + st.WRIST_BOX_Z_OFFSET_M[0] - c, z_hi + st.WRIST_BOX_Z_OFFSET_M[1] + c),
-    )
-    gripper = base_box(
-        base,
-        (st.GRIPPER_BOX_X_M[0] - c, st.GRIPPER_BOX_X_M[1] + c + f),
-        (-(st.GRIPPER_BOX_Y_M[1] + d_hi) - c, -(st.GRIPPER_BOX_Y_M[0] + d_lo) + c),
-        (z_lo + st.GRIPPER_BOX_Z_OFFSET_M[0] - c, z_hi + st.GRIPPER_BOX_Z_OFFSET_M[1] + c),
-    )
-    x_lo, x_hi = st.fingers_box_x(aperture_m)
-    fingers = base_box(
-        base,
-        (x_lo - c, x_hi + c + f),
-        (-(st.FINGERS_BOX_Y_M[1] + d_hi) - c, -(st.FINGERS_BOX_Y_M[0] + d_lo) + c),
-        (z_lo + st.FINGERS_BOX_Z_OFFSET_M[0] - c, z_hi + st.FINGERS_BOX_Z_OFFSET_M[1] + c),
-    )
-    return [tube, wrist, gripper, fingers]
+    out = []
+    for part in st.arm_parts(aperture_m):
+        far, near = part.y
+        y_hi = -st.ARM_TUBE_BACK_Y_M if near is None else -(near + d_lo) + c
+        out.append(base_box(base, (part.x[0] - c, part.x[1] + c + f), (-(far + d_hi) - c, y_hi),
+                            (z_lo + part.z[0] - c, z_hi + part.z[1] + c)))
+    return out
 
 
 def tool_query(

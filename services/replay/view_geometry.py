@@ -72,19 +72,13 @@ def lift_boxes(extension_m: float, aperture_m: float = st.GRIPPER_MAX_M) -> dict
     z0, z1 = st.ARM_TUBE_Z_OFFSET_M
     tube_x = st.ARM_TUBE_X_M
     ext = max(0.0, extension_m)
-    return {
-        "carriage": box_from_bounds((tube_x[0] - 0.05, tube_x[1] + 0.02), (-0.08, 0.06),
-                                    (z0 - 0.04, z1 + 0.04)),
-        "arm": box_from_bounds(tube_x, (-(st.ARM_TUBE_FRONT_Y_M + ext), -st.ARM_TUBE_BACK_Y_M), (z0, z1)),
-        "wrist": box_from_bounds(st.WRIST_BOX_X_M, (-(st.WRIST_BOX_Y_M[1] + ext), -(st.WRIST_BOX_Y_M[0] + ext)),
-                                 st.WRIST_BOX_Z_OFFSET_M),
-        "gripper": box_from_bounds(st.GRIPPER_BOX_X_M,
-                                   (-(st.GRIPPER_BOX_Y_M[1] + ext), -(st.GRIPPER_BOX_Y_M[0] + ext)),
-                                   st.GRIPPER_BOX_Z_OFFSET_M),
-        "fingers": box_from_bounds(st.fingers_box_x(aperture_m),
-                                   (-(st.FINGERS_BOX_Y_M[1] + ext), -(st.FINGERS_BOX_Y_M[0] + ext)),
-                                   st.FINGERS_BOX_Z_OFFSET_M),
-    }
+    boxes = {"carriage": box_from_bounds((tube_x[0] - 0.05, tube_x[1] + 0.02), (-0.08, 0.06),
+                                         (z0 - 0.04, z1 + 0.04))}
+    for part in st.arm_parts(aperture_m):
+        far, near = part.y
+        boxes[part.name] = box_from_bounds(
+            part.x, (-(far + ext), -st.ARM_TUBE_BACK_Y_M if near is None else -(near + ext)), part.z)
+    return boxes
 
 
 def gripper_point(base: m.BaseState, lift_m: float, extension_m: float) -> Vec3:
