@@ -138,6 +138,9 @@ class SceneObject(Struct):
     can_carry: bool | None = None
     pushable: bool | None = None
     """Whether a tool may push it along its support (None: any carryable object may be pushed)."""
+    grip_width_m: float | None = None
+    """How wide the fingers close on it (None: across its bounding box's narrower side). For a shape whose
+    box is wider than where it is gripped: a hook's handle, whose tine widens its box."""
 
 
 class Deadline(Struct):

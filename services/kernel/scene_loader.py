@@ -79,7 +79,7 @@ def scene_to_dict(scene: Scene) -> dict[str, Any]:
 def derive_can_carry(scene: Scene) -> dict[str, bool]:
     """Whether the robot can carry each object, by object name.
 
-    Physical rule first (mass within payload, narrow side fits the open gripper),
+    Physical rule first (mass within payload, its grip width, else its narrow side, fits the open gripper),
     then the object's own ``can_carry``, then the task's constraint overrides it,
     so a user can always forbid (or allow) an object whatever its properties say.
     """
@@ -87,9 +87,8 @@ def derive_can_carry(scene: Scene) -> dict[str, bool]:
     result: dict[str, bool] = {}
     for obj in scene.objects:
         props = obj.properties
-        carry = props.mass <= robot.max_payload_kg and min(props.width, props.length) <= (
-            robot.gripper_max_aperture_m
-        )
+        grip = min(props.width, props.length) if obj.grip_width_m is None else obj.grip_width_m
+        carry = props.mass <= robot.max_payload_kg and grip <= robot.gripper_max_aperture_m
         if obj.can_carry is not None:
             carry = obj.can_carry
         result[obj.name] = carry
@@ -191,6 +190,8 @@ def _check_objects(scene: Scene, source: str, base_dir: Path) -> None:
                 raise SceneError(source, f"{where}.properties.{field}", f"must be > 0, got {value:g}")
         if props.mass < 0:
             raise SceneError(source, f"{where}.properties.mass", f"must be >= 0, got {props.mass:g}")
+        if obj.grip_width_m is not None and obj.grip_width_m <= 0:
+            raise SceneError(source, f"{where}.grip_width_m", f"must be > 0, got {obj.grip_width_m:g}")
         if isinstance(obj.shape, MeshShape):
             obj.shape = MeshShape(mesh=_check_mesh(obj.shape.mesh, base_dir, source, f"{where}.shape.mesh"))
         for k, aff in enumerate(obj.affordances):

@@ -196,5 +196,8 @@ def gripper_reach_m(aperture_m: float, extension_m: float = 0.0) -> float:
 
 
 def grip_width_m(obj: SceneObject) -> float:
-    """The aperture a grip closes to: across the object's narrower side, as the motion planner grips."""
+    """The aperture a grip closes to: the object's grip_width_m, else across its narrower side, as the
+    motion planner grips."""
+    if obj.grip_width_m is not None:
+        return max(obj.grip_width_m, GRIPPER_MIN_M)
     return max(min(obj.properties.width, obj.properties.length), GRIPPER_MIN_M)

@@ -54,8 +54,10 @@ Case = Literal["reach", "place", "retract"]
 class Carried:
     """The held object as part of the arm, relative to the gripper point in the base frame.
 
-    vertices_m: (N, 3) hull vertices of its geometry; tip_m: (3,) the tool tip (t_x, t_y, t_z);
-    aperture_m: how far the fingers are open around it.
+    vertices_m: (N, 3) vertices of its geometry; tip_m: (3,) the tool tip (t_x, t_y, t_z);
+    aperture_m: how far the fingers are open around it; pieces_m: its convex pieces' vertices, each
+    swept as a hull of its own (empty: one piece, the hull of vertices_m). A hook is two pieces, a
+    handle and a tine: one hull of both would be a wedge over what lies in the hook's bend.
     """
 
     name: str
@@ -63,22 +65,28 @@ class Carried:
     tip_m: np.ndarray
     aperture_m: float = st.GRIPPER_MAX_M
     """The fingers' aperture closed on it (its grip width)."""
-    sweeps: dict[tuple[float, float, float], Hull | None] = field(
+    pieces_m: tuple[np.ndarray, ...] = ()
+    sweeps: dict[tuple[int, float, float, float], Hull | None] = field(
         default_factory=dict, compare=False, repr=False
     )
-    shapes: dict[tuple[int, bool], HullShape | None] = field(default_factory=dict, compare=False, repr=False)
+    shapes: dict[tuple[int, int, bool], HullShape | None] = field(default_factory=dict, compare=False, repr=False)
 
-    def sweep(self, delta_z_m: float, delta_d_m: float, forward_m: float = 0.0) -> Hull | None:
-        """The hull the object sweeps for an arm move by (dz, dd) (and a base drive forward_m along
-        base +x), relative to the start's gripper point.
+    def pieces(self) -> tuple[np.ndarray, ...]:
+        """The vertices of each convex piece."""
+        return self.pieces_m or (self.vertices_m,)
+
+    def sweep(self, delta_z_m: float, delta_d_m: float, forward_m: float = 0.0, piece: int = 0) -> Hull | None:
+        """The hull piece ``piece`` of the object sweeps for an arm move by (dz, dd) (and a base drive
+        forward_m along base +x), relative to the start's gripper point.
 
         The same move swept from any start is the same shape, so hulls are reused across the
         lift search (the world-frame placement is a transform).
         """
-        key = (round(delta_z_m, 6), round(delta_d_m, 6), round(forward_m, 6))
+        key = (piece, round(delta_z_m, 6), round(delta_d_m, 6), round(forward_m, 6))
         if key not in self.sweeps:
-            shift = np.array([key[2], -key[1], key[0]])
-            points = np.vstack([self.vertices_m, self.vertices_m + shift])
+            vertices = self.pieces()[piece]
+            shift = np.array([key[3], -key[2], key[1]])
+            points = np.vstack([vertices, vertices + shift])
             moving = [(i, v) for i, v in enumerate(shift) if v != 0.0]
             if len(moving) != 1 or abs(moving[0][1]) < SHAPE_REUSE_MIN_M:
                 self.sweeps[key] = convex_hull(points)
@@ -86,7 +94,7 @@ class Carried:
                 # Along one axis, every length of move sweeps a hull with the same vertices (of the
                 # points, by index) and faces: those of the object facing against the move, those
                 # facing along it moved, and its silhouette's edges stretched. Qhull once per direction.
-                direction = (moving[0][0], moving[0][1] > 0)
+                direction = (piece, moving[0][0], moving[0][1] > 0)
                 if direction not in self.shapes:
                     self.shapes[direction] = hull_shape(points)
                 shape = self.shapes[direction]
@@ -207,18 +215,21 @@ def robot_queries(
     return out
 
 
-def tool_query(
+def tool_queries(
     base: BaseState, carried: Carried, a: tuple[float, float], b: tuple[float, float], forward_m: float = 0.0
-) -> Query | None:
-    """The held object's swept hull for an arm move a -> b (or a base drive of forward_m at a)."""
-    hull = carried.sweep(b[0] - a[0], b[1] - a[1], forward_m)
-    if hull is None:
-        return None
+) -> list[Query]:
+    """The held object's swept hulls (one per convex piece) for an arm move a -> b (or a base drive of
+    forward_m at a); a piece with no volume has none."""
     c, s = math.cos(base.theta), math.sin(base.theta)
     tf = np.eye(4)
     tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     tf[:3, 3] = st.base_to_world(base, st.gripper_in_base(a[0], a[1]))
-    return hull_at(hull, tf)
+    out = []
+    for piece in range(len(carried.pieces())):
+        hull = carried.sweep(b[0] - a[0], b[1] - a[1], forward_m, piece)
+        if hull is not None:
+            out.append(hull_at(hull, tf))
+    return out
 
 
 def tip_world(base: BaseState, carried: Carried | None, arm: tuple[float, float]) -> np.ndarray:
@@ -252,10 +263,10 @@ def segment_hit(
         if world.first_hit(robot_queries(base, a, b, clearance_m=0.0, aperture_m=aperture), only=name):
             hits.append(name)
     if carried is not None:
-        tool = tool_query(base, carried, a, b)
+        tools = tool_queries(base, carried, a, b)
         tool_exclude = exclude | {carried.name} | ({tip_only} if tip_only else set())
-        if tool is not None:
-            hit = world.first_hit([tool], frozenset(tool_exclude))
+        if tools:
+            hit = world.first_hit(tools, frozenset(tool_exclude))
             if hit:
                 hits.append(hit)
         if tip_only and tip_only not in exclude:
@@ -402,20 +413,32 @@ def clear_height(
     tool_exclude = exclude | {carried.name} if carried is not None else exclude
     aperture = aperture_of(carried)
 
+    pieces = len(carried.pieces()) if carried is not None else 0
+
     def volume(z: float, index: int) -> Query | None:
         """Volume ``index`` of those segment_hit checks for the extension at height z: the arm tube,
-        the wrist, the gripper, the fingers, the held tool (None: it has no volume)."""
+        the wrist, the gripper, the fingers, then the held tool's pieces (None: the piece has no volume)."""
         if index < ROBOT_PARTS:
             return robot_queries(turned, (z, d0), (z, d_goal), aperture_m=aperture)[index]
         assert carried is not None
-        return tool_query(turned, carried, (z, d0), (z, d_goal))
+        hull = carried.sweep(0.0, d_goal - d0, 0.0, index - ROBOT_PARTS)
+        if hull is None:
+            return None
+        c, s = math.cos(turned.theta), math.sin(turned.theta)
+        tf = np.eye(4)
+        tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        tf[:3, 3] = st.base_to_world(turned, st.gripper_in_base(z, d0))
+        return hull_at(hull, tf)
 
-    def extension(z: float) -> list[tuple[Query, frozenset[str]]]:
-        """The volumes at height z, each with what it ignores."""
+    def extension(z: float) -> tuple[list[tuple[Query, frozenset[str]]], list[int]]:
+        """The volumes at height z, each with what it ignores, and each one's ``volume`` index."""
         out = [(q, exclude) for q in robot_queries(turned, (z, d0), (z, d_goal), aperture_m=aperture)]
-        if carried is not None and (tool := volume(z, ROBOT_PARTS)) is not None:
-            out.append((tool, tool_exclude))
-        return out
+        ids = list(range(ROBOT_PARTS))
+        for index in range(ROBOT_PARTS, ROBOT_PARTS + pieces):
+            if (tool := volume(z, index)) is not None:
+                out.append((tool, tool_exclude))
+                ids.append(index)
+        return out, ids
 
     def last_blocked(k: int, query: Query, index: int, part: int) -> int:
         """The last level index the pair (volume ``index``, part), touching at level k, still touches at."""
@@ -436,11 +459,11 @@ def clear_height(
     k = 0
     while k < len(levels):
         z_clear = levels[k]
-        volumes = extension(z_clear)
+        volumes, ids = extension(z_clear)
         pairs = collision_world.contacts(volumes)
         if pairs:
             first_hit = first_hit or min(collision_world.names[part] for _, part in pairs)
-            k = 1 + max(last_blocked(k, volumes[index][0], index, part) for index, part in pairs)
+            k = 1 + max(last_blocked(k, volumes[index][0], ids[index], part) for index, part in pairs)
             continue
         if rise_base is None:
             hit = segment_hit(collision_world, turned, (z0, d0), (z_clear, d0), carried, exclude)

@@ -21,7 +21,7 @@ import numpy as np
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
 from services.kernel.pose import wrap_angle
-from services.motion.arm import ARM_CLEARANCE_M, Carried, aperture_of, base_box, robot_queries, tool_query
+from services.motion.arm import ARM_CLEARANCE_M, Carried, aperture_of, base_box, robot_queries, tool_queries
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
@@ -50,9 +50,9 @@ def _static_hit(
     if hit:
         hits.append(hit)
     if carried is not None:
-        tool = tool_query(base, carried, arm, arm, forward_m)
-        if tool is not None:
-            hit = world.first_hit([tool], exclude | {carried.name})
+        tools = tool_queries(base, carried, arm, arm, forward_m)
+        if tools:
+            hit = world.first_hit(tools, exclude | {carried.name})
             if hit:
                 hits.append(hit)
     return min(hits) if hits else None
@@ -64,9 +64,7 @@ def _turn_radius(x: float, y: float, arm: tuple[float, float], carried: Carried 
     base = BaseState(x, y, 0.0)
     queries = robot_queries(base, arm, arm, aperture_m=aperture_of(carried))
     if carried is not None:
-        tool = tool_query(base, carried, arm, arm)
-        if tool is not None:
-            queries.append(tool)
+        queries += tool_queries(base, carried, arm, arm)
     radius = max(float(np.hypot(cx - x, cy - y)) for q in queries for cx in (q.lo[0], q.hi[0])
                  for cy in (q.lo[1], q.hi[1]))
     return radius, min(float(q.lo[2]) for q in queries), max(float(q.hi[2]) for q in queries)

@@ -19,7 +19,7 @@ import numpy as np
 from services.kernel import stretch as st
 from services.kernel.errors import StepInfeasible
 from services.kernel.messages import BaseState, MotionReply
-from services.motion.arm import aim, reach_range_m, robot_queries, tool_query
+from services.motion.arm import aim, reach_range_m, robot_queries, tool_queries
 from services.motion.base_lattice import lattice_positions
 from services.motion.primitives import step_target
 from services.motion.roadmap import reachable_region
@@ -113,7 +113,7 @@ def _hitter(snap: Snapshot, carried: Any, best: dict[str, Any], sweep: list[list
         if world.first_hit(robot_queries(base, tuple(a), tuple(b), aperture_m=carried.aperture_m), frozenset(),
                            only=obstacle):
             return "arm"
-        tool = tool_query(base, carried, tuple(a), tuple(b))
-        if tool is not None and world.first_hit([tool], frozenset(), only=obstacle):
+        tools = tool_queries(base, carried, tuple(a), tuple(b))
+        if tools and world.first_hit(tools, frozenset(), only=obstacle):
             return carried.name
     return "arm"

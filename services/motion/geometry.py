@@ -36,18 +36,28 @@ def _load_mesh(path: str) -> trimesh.Trimesh:
     return mesh
 
 
+@functools.lru_cache(maxsize=64)
+def _mesh_pieces(path: str) -> tuple[np.ndarray, ...]:
+    """The vertex indices of each connected piece of a mesh file (faces joined by shared edges)."""
+    mesh = _load_mesh(path)
+    labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
+    return tuple(np.unique(mesh.faces[labels == label]) for label in np.unique(labels))
+
+
 @dataclass
 class ObjectGeometry:
     """One object placed in the world.
 
     boxes: solid parts as (extents (3,), 4x4 world transform of the box centre); a mesh
-    object has none and carries ``mesh_world`` instead.
+    object has none and carries ``mesh_world`` instead, with ``mesh_pieces`` the vertex indices
+    of each of its connected pieces.
     """
 
     obj: SceneObject
     transform: np.ndarray
     boxes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
     mesh_world: trimesh.Trimesh | None = None
+    mesh_pieces: tuple[np.ndarray, ...] = ()
 
     @property
     def name(self) -> str:
@@ -63,6 +73,15 @@ class ObjectGeometry:
             return np.asarray(self.mesh_world.vertices)
         corners = np.array([[sx, sy, sz] for sx in (-0.5, 0.5) for sy in (-0.5, 0.5) for sz in (-0.5, 0.5)])
         return np.vstack([apply(tf, corners * ext) for ext, tf in self.boxes])
+
+    def pieces(self) -> list[np.ndarray]:
+        """World vertices of each piece the object is made of, for holding it as one hull per piece:
+        a mesh's connected pieces (a hook modelled as a handle and a tine, two bodies in its file),
+        else all its vertices as one piece (a container held is its hull: nothing enters it then)."""
+        if self.mesh_world is not None and len(self.mesh_pieces) > 1:
+            vertices = np.asarray(self.mesh_world.vertices)
+            return [vertices[index] for index in self.mesh_pieces]
+        return [self.vertices()]
 
     def footprint(self) -> shapely.Polygon:
         """The object's shadow on the floor (convex hull of its vertices)."""
@@ -96,6 +115,7 @@ def build_geometry(obj: SceneObject, transform: np.ndarray) -> ObjectGeometry:
         mesh = _load_mesh(obj.shape.mesh).copy()
         mesh.apply_transform(transform)
         geom.mesh_world = mesh
+        geom.mesh_pieces = _mesh_pieces(obj.shape.mesh)
     elif obj.shape == "container":
         t = min(CONTAINER_WALL_M, length / 4, width / 4, height / 2)
         geom.boxes = [

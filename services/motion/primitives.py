@@ -90,7 +90,7 @@ def grip(snap: Snapshot, step: Step) -> Motion:
     k = snap.loc(geom, loc)
     if snap.held is not None:
         raise StepInfeasible("bad_step", f"grip {name} while holding {snap.held}", name)
-    size = min(geom.obj.properties.width, geom.obj.properties.length)
+    size = st.grip_width_m(geom.obj)
     if size > st.GRIPPER_MAX_M:
         raise StepInfeasible("joint_limit", f"{name} is {size:.3f} m wide, the gripper opens {st.GRIPPER_MAX_M} m",
                              name)
@@ -108,7 +108,7 @@ def grip(snap: Snapshot, step: Step) -> Motion:
     )
     if not res.reachable:
         raise StepInfeasible(res.stage, f"retract holding {name}: {res.reason}", res.obstacle or name)
-    gripper_m = max(size, st.GRIPPER_MIN_M)
+    gripper_m = size
     end_arm = res.waypoints[-1] if res.waypoints else snap.arm
     return Motion(Trajectory(arm=list(res.waypoints), gripper_m=gripper_m, gripper_first=True), snap.base,
                   end_arm, gripper_m)

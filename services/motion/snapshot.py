@@ -84,12 +84,16 @@ class Snapshot:
     def carried_as(self, geom: ObjectGeometry, k: int | None) -> Carried:
         """``geom`` held in the gripper as it is now, at grasp location k (None: no tip offset)."""
         grip = st.gripper_in_base(*self.arm)
-        verts = np.array([st.world_to_base(self.base, v) for v in geom.vertices()]) - grip
+
+        def held(points: np.ndarray) -> np.ndarray:
+            return np.array([st.world_to_base(self.base, v) for v in points]) - grip
+
+        verts = held(geom.vertices())
+        pieces = geom.pieces()
+        parts = tuple(held(p) for p in pieces) if len(pieces) > 1 else ()
         aperture = st.grip_width_m(geom.obj)
-        if k is None:
-            return Carried(geom.name, verts, np.zeros(3), aperture)
-        tip = st.world_to_base(self.base, geom.to_world(tool_tip_local(geom.obj, k))) - grip
-        return Carried(geom.name, verts, tip, aperture)
+        tip = np.zeros(3) if k is None else held(geom.to_world(tool_tip_local(geom.obj, k))[None])[0]
+        return Carried(geom.name, verts, tip, aperture, parts)
 
     def carried(self) -> Carried | None:
         """The held object as part of the arm, from the snapshot (None when nothing is held)."""
