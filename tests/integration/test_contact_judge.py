@@ -30,7 +30,8 @@ from tests.tiers import SHIPPED
 
 pytestmark = pytest.mark.integration
 
-SHIPPED_SCENES = ("clutter30", "powder_spoon", "push_ladle_across_island", "soup_and_sugar",
+SHIPPED_SCENES = ("clutter30", "powder_spoon", "push_ladle_across_island", "rake_ladle_off_counter",
+                  "soup_and_sugar",
                   "soup_cup_within_4_steps", "soup_demo1", "soup_demo2", "soup_demo3", "soup_ladle_or_cup",
                   "soup_two_ladles_deadline", "state_aware_demo", "two_tools_one_bench", "water_plant")
 INFEASIBLE_SCENES = ("push_ladle_wedged",)

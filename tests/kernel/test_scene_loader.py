@@ -10,6 +10,7 @@ from pathlib import Path
 import jsonschema
 import pytest
 
+from services.kernel import stretch as st
 from services.kernel.scene_loader import SceneError, derive_can_carry, load_scene, scene_from_dict
 from services.kernel.scene_schema import SCHEMA_PATH, schema_text
 
@@ -134,6 +135,8 @@ BAD = [
         "$.objects[4].shape.mesh",
         "does not exist",
     ),
+    ("grip width 0", _ladle(["grip_width_m"], 0.0), "$.objects[4].grip_width_m", "must be > 0"),
+    ("grip width text", _ladle(["grip_width_m"], "3 cm"), "$.objects[4].grip_width_m", "Expected `float | null`"),
     ("bad object name", _ladle(["name"], "Big Ladle"), "$.objects[4].name", "lower-case"),
     ("reserved name", _ladle(["name"], "idle"), "$.objects[4].name", "reserved"),
     ("robot outside", _set(["robot", "pose"], {"x": 9.0, "y": 0.5}), "$.robot.pose", "outside"),
@@ -261,3 +264,18 @@ def test_can_carry_payload_limit() -> None:
     data["robot"]["max_payload_kg"] = 2.0
     carry = derive_can_carry(scene_from_dict(data))
     assert not carry["pot"], "the pot is still wider than the gripper"
+
+
+def test_a_grip_width_decides_what_the_gripper_can_carry(tmp_path: Path) -> None:
+    """A hook's box is wider than the gripper opens; its handle is not: grip_width_m says so."""
+    data = demo1()
+    ladle = data["objects"][4]
+    ladle["properties"]["width"] = 0.2  # the box, tine and all
+    path = tmp_path / "wide.json"
+    path.write_text(json.dumps(data))
+    assert derive_can_carry(load_scene(path))["ladle"] is False
+    ladle["grip_width_m"] = 0.03
+    path.write_text(json.dumps(data))
+    scene = load_scene(path)
+    assert derive_can_carry(scene)["ladle"] is True
+    assert st.grip_width_m(scene.object("ladle")) == 0.03

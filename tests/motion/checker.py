@@ -3,12 +3,13 @@
 Written apart from the planner on purpose: no FCL, no swept volumes, no bloat. It
 replays the trajectory in 5 mm steps (pre_arm at the start pose, then the arm at the end
 pose), places the arm tube, the wrist mount, the gripper, its fingers (as open as the step has them)
-and the held object (as oriented boxes) and tests each against every obstacle slab with the
-separating axis theorem. The
-exemptions are the primitives' contract (see services.motion.primitives), not the
+and the held object (as oriented boxes: a mesh as one box per connected piece, from trimesh, not from
+the planner's geometry) and tests each against every obstacle slab with the separating axis theorem.
+The exemptions are the primitives' contract (see services.motion.primitives), not the
 planner's code: the target while the gripper closes around it, the destination for the
 held tool (its tip is tested as a point instead), the released object while the fingers
-rise off it, the 2 cm lift-off after a grasp.
+rise off it, the 2 cm lift-off after a grasp, and a push's object while the tool pushes it (on the
+way back it is an obstacle where the reply says the push left it).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from scipy.spatial.transform import Rotation
 
 from services.kernel import messages as m
 from services.kernel import stretch as st
-from services.kernel.scene import Scene
+from services.kernel.scene import MeshShape, Scene, SceneObject
 
 STEP_M = 0.005
 WALL_M = 0.01
@@ -68,11 +69,19 @@ def object_frame(scene: Scene, world: m.MotionWorld, name: str) -> np.ndarray:
     return tf
 
 
-def slabs(scene: Scene, world: m.MotionWorld, name: str) -> list[OBB]:
-    """An object's solid parts as OBBs (a container: bottom and four walls)."""
-    obj = scene.object(name)
-    tf = object_frame(scene, world, name)
+def solid_boxes(obj: SceneObject) -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
+    """An object's solid parts as (centre, size) boxes in its frame: a container's bottom and four walls, a
+    mesh's connected pieces (each its bounding box: a hook's handle and tine), else its box."""
     length, width, height = obj.properties.length, obj.properties.width, obj.properties.height
+    if isinstance(obj.shape, MeshShape):
+        import trimesh
+
+        pieces = trimesh.load(obj.shape.mesh, force="mesh").split(only_watertight=False)
+        out = []
+        for piece in pieces:
+            lo, hi = piece.bounds
+            out.append((tuple((lo + hi) / 2), tuple(hi - lo)))
+        return out
     if obj.shape == "container":
         t = min(WALL_M, length / 4, width / 4, height / 2)
         parts = [
@@ -84,7 +93,14 @@ def slabs(scene: Scene, world: m.MotionWorld, name: str) -> list[OBB]:
         ]
     else:
         parts = [((0, 0, height / 2), (length, width, height))]
-    return [OBB(tf[:3, :3] @ np.array(c) + tf[:3, 3], tf[:3, :3].copy(), np.array(s) / 2) for c, s in parts]
+    return parts
+
+
+def slabs(scene: Scene, world: m.MotionWorld, name: str) -> list[OBB]:
+    """An object's solid parts as OBBs in the world."""
+    tf = object_frame(scene, world, name)
+    return [OBB(tf[:3, :3] @ np.array(c) + tf[:3, 3], tf[:3, :3].copy(), np.array(s) / 2)
+            for c, s in solid_boxes(scene.object(name))]
 
 
 def inside_solid(scene: Scene, world: m.MotionWorld, name: str, point: np.ndarray) -> bool:
@@ -177,18 +193,24 @@ def check_reply(reply: m.MotionReply) -> list[str]:
         held = None  # released first: it stays where it is, an obstacle once the fingers are off it
     names = sorted(o.name for o in scene.objects)
     obstacles = {n: slabs(scene, world, n) for n in names if n != held}
-    held_obb = None
+    held_obbs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (centre, axes, half) in the base frame
     grip0 = gripper_world(world.robot, world.arm.lift_m, world.arm.extension_m)
     if held is not None:
-        obj = scene.object(held)
         tf = object_frame(scene, world, held)
         rot_b = base_matrix(world.robot).T
-        p = obj.properties
-        held_obb = (
-            rot_b @ (tf[:3, :3] @ np.array([0, 0, p.height / 2]) + tf[:3, 3] - grip0),
-            rot_b @ tf[:3, :3],
-            np.array([p.length, p.width, p.height]) / 2,
-        )
+        held_obbs = [(rot_b @ (tf[:3, :3] @ np.array(c) + tf[:3, 3] - grip0), rot_b @ tf[:3, :3], np.array(size) / 2)
+                     for c, size in solid_boxes(scene.object(held))]
+    # a push slides its object with the tool: while the arm pushes (the step's last but one segment) the tool
+    # meets it; on the way back (the last) the object is where the push left it
+    pushed_after = None
+    if kind == "push":
+        moved = {o.name: o.pose for o in reply.moved}
+        assert args[2] in moved, "a push reply says where its object ends"
+        after = m.MotionWorld(scene=world.scene, robot=world.robot, arm=world.arm, held=world.held,
+                              held_loc=world.held_loc,
+                              objects=[o for o in world.objects if o.name != args[2]]
+                              + [m.ObjectState(name=args[2], pose=moved[args[2]])])
+        pushed_after = slabs(scene, after, args[2])
     tip_b = None
     if held is not None and world.held == held and world.held_loc is not None:
         obj = scene.object(world.held)
@@ -234,24 +256,29 @@ def check_reply(reply: m.MotionReply) -> list[str]:
                 exempt_robot.add(args[0])
             if kind == "move" and phase == "arm" and seg == last:
                 exempt_tool.add(args[2])
+            pushing = kind == "push" and phase == "arm" and seg >= last - 1
+            if pushing:
+                exempt_robot.add(args[2])
+                exempt_tool.add(args[2])
             rising_out = (phase == "pre" and seg == 0) or (kind == "grip" and seg == 0)
             if start_tip_container and (rising_out or kind.startswith(("do_", "cease_"))):
                 exempt_tool.add(start_tip_container)  # rising out of / holding still in the container
             rb = robot_boxes(base, z, d, aperture)
-            tool = None
             grip = gripper_world(base, z, d)
-            if held_obb is not None:
-                rot = base_matrix(base)
-                tool = OBB(grip + rot @ held_obb[0], rot @ held_obb[1], held_obb[2])
-            for name, parts in obstacles.items():
+            rot = base_matrix(base)
+            tools = [OBB(grip + rot @ c, rot @ axes, half) for c, axes, half in held_obbs]
+            checked = list(obstacles.items())
+            if pushing and seg == last and pushed_after is not None:
+                checked.append((f"{args[2]} (where the push left it)", pushed_after))
+            for name, parts in checked:
                 for part in parts:
                     if name not in exempt_robot and any(overlap(b, part) for b in rb):
                         problems.append(f"{phase} seg {seg} z={z:.3f} d={d:.3f}: arm overlaps {name}")
                         return
-                    if tool is not None and name not in exempt_tool and overlap(tool, part):
+                    if name not in exempt_tool and any(overlap(t, part) for t in tools):
                         problems.append(f"{phase} seg {seg} z={z:.3f} d={d:.3f}: held object overlaps {name}")
                         return
-                if name in exempt_tool and tip_b is not None:
+                if name in exempt_tool and tip_b is not None and not pushing:  # a push's tip moves its object
                     tip = grip + base_matrix(base) @ tip_b
                     if inside_solid(scene, world, name, tip):
                         problems.append(f"{phase} seg {seg}: tool tip inside {name}'s walls")
@@ -288,14 +315,12 @@ def check_reply(reply: m.MotionReply) -> list[str]:
             heading = turn(x, y, heading, qtheta)
     for pose in poses:
         grip = gripper_world(pose, *drive_cfg)
-        tool = None
-        if held_obb is not None:
-            rot = base_matrix(pose)
-            tool = OBB(grip + rot @ held_obb[0], rot @ held_obb[1], held_obb[2])
+        rot = base_matrix(pose)
+        tools = [OBB(grip + rot @ c, rot @ axes, half) for c, axes, half in held_obbs]
         for name, parts in obstacles.items():
             for part in parts:
-                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg, aperture)) or (
-                    tool is not None and overlap(tool, part)
+                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg, aperture)) or any(
+                    overlap(t, part) for t in tools
                 ):
                     problems.append(f"driving at ({pose.x:.2f}, {pose.y:.2f}, {pose.theta:.2f}) hits {name}")
                     return problems

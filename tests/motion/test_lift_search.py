@@ -2,7 +2,7 @@
 (services/motion/arm.py:clear_height).
 
 Random boxes and open containers at random heights in front of the arm, a random start configuration
-and goal, empty-handed or holding a 0.4 m stick, with and without a separate rise base: clear_height
+and goal, empty-handed or holding a 0.4 m stick or a hook, with and without a separate rise base: clear_height
 must return the height (or the failure, with the same obstacle) that checking every 1 cm from the
 goal's height up returns (tests/reference/lift_scan.py).
 """
@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 
 import msgspec
-import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st_
 
@@ -21,16 +20,12 @@ from services.kernel.messages import BaseState
 from services.kernel.pose import Frame
 from services.kernel.scene import SceneObject
 from services.motion import arm
-from services.motion.arm import ArmResult, Carried
+from services.motion.arm import ArmResult
 from services.motion.collision import CollisionWorld
 from services.motion.geometry import build_geometry
-from tests.motion.worlds import box
+from tests.motion.worlds import HOOK, STICK, box
 from tests.reference.lift_scan import scan_clear_height
 from tests.tiers import examples
-
-STICK = Carried("stick", np.array([[sx, sy, sz] for sx in (0.0, 0.4) for sy in (-0.015, 0.015)
-                                   for sz in (-0.03, 0.0)]), np.array([0.4, 0.0, -0.015]))
-
 
 obstacle = st_.tuples(st_.floats(-0.3, 0.3), st_.floats(-1.0, 0.0), st_.floats(0.02, 0.4), st_.floats(0.02, 0.4),
                       st_.floats(0.0, 1.0), st_.floats(0.02, 0.4), st_.floats(0.0, math.pi), st_.booleans())
@@ -48,7 +43,7 @@ def _world(obstacles) -> CollisionWorld:
 @settings(max_examples=examples(300), deadline=None)
 @given(obstacles=st_.lists(obstacle, min_size=1, max_size=6), z_goal=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M),
        d_goal=st_.floats(st.ARM_MIN_M, st.ARM_MAX_M), z0=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M),
-       holding=st_.booleans(), rise_elsewhere=st_.booleans(), theta=st_.floats(-0.3, 0.3))
+       holding=st_.sampled_from(["", "stick", "hook"]), rise_elsewhere=st_.booleans(), theta=st_.floats(-0.3, 0.3))
 def test_the_lift_search_finds_what_scanning_every_height_finds(
     obstacles, z_goal, d_goal, z0, holding, rise_elsewhere, theta
 ) -> None:
@@ -56,7 +51,7 @@ def test_the_lift_search_finds_what_scanning_every_height_finds(
     z_goal = round(z_goal, 3)
     turned = BaseState(2.0, 2.0, theta)
     rise_base = BaseState(1.7, 2.1, theta + 0.4) if rise_elsewhere else None
-    carried = STICK if holding else None
+    carried = {"stick": STICK, "hook": HOOK}.get(holding)
     start = (z0, st.RETRACTED_EXTENSION_M)
     expected = scan_clear_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base)
     got = arm.clear_height(world, turned, start, z_goal, d_goal, carried, frozenset(), rise_base,

@@ -1,7 +1,7 @@
 """The grouped turn check gives the answer of checking every heading (services/motion/drive.py:turn_hit).
 
 Random obstacles (thin posts and boxes at random heights) around a robot that turns in place with its arm
-tucked at a random lift, empty-handed or holding a 0.4 m stick: turn_hit must name the obstacle the
+tucked at a random lift, empty-handed or holding a 0.4 m stick or a hook: turn_hit must name the obstacle the
 heading-by-heading check names first, or none when it finds none.
 """
 
@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import msgspec
-import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st_
 
@@ -19,14 +18,10 @@ from services.kernel.messages import BaseState
 from services.kernel.pose import Frame
 from services.kernel.scene import SceneObject
 from services.motion import drive
-from services.motion.arm import Carried
 from services.motion.collision import CollisionWorld
 from services.motion.geometry import build_geometry
-from tests.motion.worlds import box
+from tests.motion.worlds import HOOK, STICK, box
 from tests.tiers import examples
-
-STICK = Carried("stick", np.array([[sx, sy, sz] for sx in (0.0, 0.4) for sy in (-0.015, 0.015)
-                                   for sz in (-0.03, 0.0)]), np.array([0.4, 0.0, -0.015]))
 
 
 def every_heading(world, x, y, a, b, arm, carried, exclude):
@@ -47,13 +42,14 @@ obstacle = st_.tuples(st_.floats(-1.0, 1.0), st_.floats(-1.0, 1.0), st_.floats(0
 
 @settings(max_examples=examples(150), deadline=None)
 @given(obstacles=st_.lists(obstacle, min_size=1, max_size=5), a=st_.floats(-math.pi, math.pi),
-       b=st_.floats(-math.pi, math.pi), lift=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M), holding=st_.booleans())
+       b=st_.floats(-math.pi, math.pi), lift=st_.floats(st.LIFT_MIN_M, st.LIFT_MAX_M),
+       holding=st_.sampled_from(["", "stick", "hook"]))
 def test_the_grouped_turn_check_names_what_every_heading_names(obstacles, a, b, lift, holding) -> None:
     objects = [box(f"o{i}", 2.0 + dx, 2.0 + dy, (sx, sy, h), z=z, yaw=yaw)
                for i, (dx, dy, sx, sy, z, h, yaw) in enumerate(obstacles)]
     specs = [msgspec.convert(o, SceneObject) for o in objects]
     world = CollisionWorld([build_geometry(o, Frame.from_object_pose(o.pose).matrix()) for o in specs])
-    carried = STICK if holding else None
+    carried = {"stick": STICK, "hook": HOOK}.get(holding)
     arm = (lift, st.RETRACTED_EXTENSION_M)
     expected = every_heading(world, 2.0, 2.0, a, b, arm, carried, frozenset())
     assert drive.turn_hit(world, 2.0, 2.0, a, b, arm, carried, frozenset()) == expected

@@ -5,13 +5,29 @@ from __future__ import annotations
 from typing import Any
 
 import msgspec
+import numpy as np
 
 from services.kernel import messages as m
 from services.kernel.scene import Scene
 from services.kernel.step import Step
+from services.motion.arm import Carried
 from services.planner.sim_state import SimState
 
 IDENTITY = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]
+
+
+def _block(x: tuple[float, float], y: tuple[float, float], z: tuple[float, float]) -> np.ndarray:
+    return np.array([[sx, sy, sz] for sx in x for sy in y for sz in z])
+
+
+STICK = Carried("stick", _block((0.0, 0.4), (-0.015, 0.015), (-0.03, 0.0)), np.array([0.4, 0.0, -0.015]))
+"""A 0.4 m stick held along base +x from the gripper point (its tip at the far end)."""
+HOOK = Carried("hook", np.vstack([_block((0.0, 0.4), (-0.015, 0.015), (-0.03, 0.0)),
+                                  _block((0.38, 0.4), (0.015, 0.2), (-0.03, 0.0))]),
+               np.array([0.39, 0.19, -0.015]),
+               pieces_m=(_block((0.0, 0.4), (-0.015, 0.015), (-0.03, 0.0)),
+                         _block((0.38, 0.4), (0.015, 0.2), (-0.03, 0.0))))
+"""The stick with a tine at its end: two pieces, so the space in its bend is free."""
 
 
 def box(
