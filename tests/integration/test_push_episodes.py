@@ -6,8 +6,8 @@ it towards an edge, the robot lays the stick down, takes the ladle and serves th
 that it is still out of reach and pushes again.
 
 rake_ladle_off_counter: the ladle lies deep on a counter against the wall, where nothing but a rake gets
-it: the hook's tine goes beyond it and the arm retracts, pulling it towards the robot. With push noise the
-hook rakes again.
+it: the stick's hooked end (a tine) goes beyond it and the arm retracts, pulling it towards the robot.
+With push noise the stick rakes again.
 """
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def assert_raked_towards_the_robot(episode: Episode) -> None:
 def test_the_hook_rakes_the_ladle_off_the_back_of_the_counter_and_the_soup_is_served(shipped_episode) -> None:
     episode = shipped_episode("rake_ladle_off_counter")
     assert episode.code == 0, episode.out
-    assert [str(c.step) for c in pushes(episode)] == ["push hook loc1 ladle"], episode.out
+    assert [str(c.step) for c in pushes(episode)] == ["push stick loc1 ladle"], episode.out
     assert_raked_towards_the_robot(episode)
     final = episode.of(m.EPISODE_STATUS)[-1]
     assert final.state == "succeeded" and final.goal_holds and final.collisions == 0

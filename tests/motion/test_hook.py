@@ -35,7 +35,7 @@ RAKE = SCENES / "rake_ladle_off_counter.json"
 
 
 def test_the_shipped_hook_is_two_pieces_a_handle_and_a_tine() -> None:
-    hook = load_scene(RAKE).object("hook")
+    hook = load_scene(RAKE).object("stick")  # a stick with a hooked end
     geom = build_geometry(hook, np.eye(4))
     pieces = sorted(geom.pieces(), key=len)
     assert len(pieces) == 2
@@ -83,8 +83,8 @@ def rake():
 def test_the_rake_is_planned_with_the_hook_and_then_the_ladle_is_taken(rake) -> None:
     _, result, _ = rake
     steps = [str(s) for s in result.plan]
-    assert steps[:5] == ["gofromto idle loc1 hook loc1", "grip hook loc1", "push hook loc1 ladle", "ungrip hook",
-                         "gofromto hook loc1 ladle loc1"], steps
+    assert steps[:5] == ["gofromto idle loc1 stick loc1", "grip stick loc1", "push stick loc1 ladle", "ungrip stick",
+                         "gofromto stick loc1 ladle loc1"], steps
     assert steps[-1] == "ungrip ladle"
     assert ["unreachable", "ladle"] in result.constraints, "out of reach at first"
 
