@@ -14,7 +14,9 @@
   no base pose reaches a pushable object (stage ``base_pose``) does not ban the step; it
   tells the planner the object is ``unreachable``, so the next plan either uses something
   else or pushes the object within reach first. The object is unreachable where it is now,
-  so the fact holds from the start of the plan.
+  so the fact holds from the start of the plan. A reach or grip of an object that failed after the
+  plan pushed it is banned as ``banned_reach_pushed``/``banned_grip_pushed``: it failed where the push
+  leaves the object, not where it lies now (services/planner/pddl.py says how the two apply).
 """
 
 from __future__ import annotations
@@ -46,12 +48,15 @@ def failing_pair(step: Step, sim: SimState) -> tuple[str, str]:
     return (step.args[0], step.args[2])  # move, do_*, cease_*
 
 
-def action_ban(step: Step, reply: MotionReply, sim: SimState) -> Ban:
-    """The banned_<kind> fact the action mode adds when ``step`` fails from ``sim`` with ``reply``."""
+def action_ban(step: Step, reply: MotionReply, sim: SimState, pushed: frozenset[str] = frozenset()) -> Ban:
+    """The banned_<kind> fact the action mode adds when ``step`` fails from ``sim`` with ``reply``; ``pushed``:
+    the objects the plan pushed before the step (a reach or grip of one of them failed where the push left it)."""
     if step.kind == "gofromto":
         if reply.stage in DEPARTURE_STAGES or reply.stage == DEADLINE_STAGE:
             return ("banned_gofromto", *step.args)
-        return ("banned_reach", step.args[2], step.args[3])
+        return ("banned_reach_pushed" if step.args[2] in pushed else "banned_reach", step.args[2], step.args[3])
+    if step.kind == "grip" and step.subject in pushed:
+        return ("banned_grip_pushed", *step.args)
     if step.kind == "ungrip":
         return ("banned_ungrip", step.subject, sim.symbolic.tip_at or IDLE)
     return (f"banned_{step.action}", *step.args)  # grip, move, do_a, cease_a: exactly the step

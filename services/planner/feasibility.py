@@ -264,7 +264,8 @@ class _ActionLoop(_SolverLoop):
         fact = unreachable_fact(plan[failed], reply, self.scene, plan, failed)
         if fact is not None and fact not in added:
             return fact
-        return action_ban(plan[failed], reply, sim)
+        pushed = frozenset(s.args[2] for s in plan[:failed] if s.kind == "push")
+        return action_ban(plan[failed], reply, sim, pushed)
 
     def shown(self, constraint: tuple[str, ...]) -> list[str]:
         return list(constraint)

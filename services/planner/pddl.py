@@ -46,6 +46,13 @@ pose that reaches ?o, and ``(pushable ?o)``; its effect is that ?o is reachable 
 ``gofromto``, ``grip`` and ``move`` never go to an unreachable object. A push tool may be
 laid down where it is (``(lays_down ?o)``: ungrip without a container under its tip);
 the motion check makes sure it comes to rest on a surface.
+
+A ban on reaching or gripping an object is about where the object lies, and a push moves it. So the
+push also sets ``(pushed ?o)``: the bans found before any push of ?o (``banned_reach``,
+``banned_grip``) hold only while ?o is not pushed, and those found on steps after a push
+(``banned_reach_pushed``, ``banned_grip_pushed``) only once it is. Without that, a reach that failed
+next to where a push left the tool (the loop replans from the world after every push) would stay
+banned after the next push moved the object away from it.
 """
 
 from __future__ import annotations
@@ -127,7 +134,8 @@ def domain_pddl(scene: Scene) -> str:
     pushing = PUSH in affs
     if pushing:
         preds += ["(unreachable ?o - obj)", "(pushable ?o - obj)", "(lays_down ?o - obj)",
-                  "(banned_push ?t - obj ?tl - loc ?o - obj)"]
+                  "(banned_push ?t - obj ?tl - loc ?o - obj)", "(pushed ?o - obj)",
+                  "(banned_reach_pushed ?t - obj ?tl - loc)", "(banned_grip_pushed ?o - obj ?l - loc)"]
     for a in affs:
         preds += [f"(has_{a} ?o - obj)", f"(able_{a} ?o - obj)", f"(loc_{a} ?o - obj ?l - loc)"]
         if a != PUSH:
@@ -195,23 +203,34 @@ _PUSH = f"""  (:action push
     :parameters (?t - obj ?tl - loc ?o - obj)
     :precondition (and (gripped ?t) (held_at ?t ?tl) (loc_push ?t ?tl) (unreachable ?o) (pushable ?o)
                        (not (banned_push ?t ?tl ?o)))
-    :effect (and (not (unreachable ?o)) (forall (?x - obj ?xl - loc) (not (at ?x ?xl))) (at ?t ?tl)
+    :effect (and (not (unreachable ?o)) (pushed ?o) (forall (?x - obj ?xl - loc) (not (at ?x ?xl))) (at ?t ?tl)
                  (not (releasable)) {_COST}))"""
 
-_NOT_UNREACHABLE = {
-    "(:action gofromto": ("(approachable ?to)", "(approachable ?to) (not (unreachable ?to))"),
-    "(:action move": ("(has_loc ?to ?tl)", "(has_loc ?to ?tl) (not (unreachable ?to))"),
-    "(:action grip": ("(can_carry ?o)", "(can_carry ?o) (not (unreachable ?o))"),
-    "(:action ungrip": ("(releasable))", "(or (releasable) (lays_down ?o)))"),
+_WITH_PUSH = {
+    "(:action gofromto": [
+        ("(approachable ?to)", "(approachable ?to) (not (unreachable ?to))"),
+        ("(not (banned_reach ?to ?tl))", "(or (pushed ?to) (not (banned_reach ?to ?tl)))\n"
+         "                       (or (not (pushed ?to)) (not (banned_reach_pushed ?to ?tl)))"),
+    ],
+    "(:action move": [("(has_loc ?to ?tl)", "(has_loc ?to ?tl) (not (unreachable ?to))")],
+    "(:action grip": [
+        ("(can_carry ?o)", "(can_carry ?o) (not (unreachable ?o))"),
+        ("(not (banned_grip ?o ?l))", "(or (pushed ?o) (not (banned_grip ?o ?l)))\n"
+         "                       (or (not (pushed ?o)) (not (banned_grip_pushed ?o ?l)))"),
+    ],
+    "(:action ungrip": [("(releasable))", "(or (releasable) (lays_down ?o)))")],
 }
 
 
 def _with_push(action: str) -> str:
-    """An action of a scene with push tools: no step goes to an unreachable object; push tools may be laid down."""
-    for head, (old, new) in _NOT_UNREACHABLE.items():
+    """An action of a scene with push tools: no step goes to an unreachable object, bans on reaching and gripping
+    an object hold for where it lies (before or after a push), push tools may be laid down."""
+    for head, edits in _WITH_PUSH.items():
         if head in action:
-            assert old in action, (head, old)
-            return action.replace(old, new, 1)
+            for old, new in edits:
+                assert old in action, (head, old)
+                action = action.replace(old, new, 1)
+            return action
     return action
 
 

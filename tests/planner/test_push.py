@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import shapely
 
+from services.kernel.messages import MotionReply, MotionWorld
 from services.kernel.push import PUSH_STANDOFF_M
 from services.kernel.scene import Scene
 from services.kernel.scene_loader import load_scene
@@ -110,3 +111,33 @@ def test_a_push_tool_is_laid_down_where_the_push_leaves_it_not_in_mid_air(island
     assert str(result.plan[1]) == "grip stick loc1"
     refused = CHECK(Step.parse("ungrip stick"), sim.to_motion_world(scene), 0)
     assert not refused.feasible and refused.stage == "ungrip" and "drops it 0.6" in refused.reason, refused.reason
+
+
+def test_a_reach_banned_where_the_object_lay_is_tried_again_once_it_is_pushed(scene: Callable[[str], Scene]) -> None:
+    """Bans on reaching an object are about where it lies. Here loc1 of the ladle is blocked where the ladle
+    starts (arm_collision, as when a tool laid down beside it is in the way) and loc2 is out of reach from
+    everywhere (base_pose): the push must lift the first ban but not the second, which was found after a push."""
+    island = scene("push_ladle_across_island")
+    start = island.object("ladle").pose.position
+
+    def where(world: MotionWorld) -> tuple[float, float, float]:
+        return next((o.pose.position for o in world.objects if o.name == "ladle"), start)
+
+    def check(step: Step, world: MotionWorld, seed: int) -> MotionReply:
+        to_ladle = step.kind == "gofromto" and step.args[2] == "ladle"
+        if to_ladle and step.args[3] == "loc1" and where(world) == tuple(start):
+            return MotionReply(request_id=str(step), step=step, feasible=False, stage="arm_collision",
+                               reason="lowering hits the tool beside it")
+        if to_ladle and step.args[3] == "loc2":
+            return MotionReply(request_id=str(step), step=step, feasible=False, stage="base_pose",
+                               reason="no free base pose within the arm's reach")
+        return CHECK(step, world, seed)
+
+    result = plan_feasible(island, check)
+    assert result.status == "solved", result.reason
+    steps = [str(s) for s in result.plan]
+    assert steps.index("push stick loc1 ladle") < steps.index("gofromto stick loc1 ladle loc1"), steps
+    assert ["banned_reach", "ladle", "loc1"] in result.constraints
+    assert ["unreachable", "ladle"] in result.constraints
+    after_push = [c for c in result.constraints if c[0] == "banned_reach_pushed"]
+    assert after_push in ([], [["banned_reach_pushed", "ladle", "loc2"]]), result.constraints
