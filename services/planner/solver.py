@@ -18,6 +18,7 @@ import contextlib
 import importlib.util
 import io
 import os
+import pickle
 import re
 import shutil
 import subprocess
@@ -87,7 +88,7 @@ class WarmSolver:
         """A search process already started, waiting on stdin for the next task, and its folder."""
         atexit.register(_discard_standby, weakref.ref(self))
         from fast_downward.translate import main as translate_main  # the warm part
-        from fast_downward.translate import normalize, options, pddl_parser
+        from fast_downward.translate import normalize, options, pddl, pddl_parser
         from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
 
         self._translate_main = translate_main
@@ -96,18 +97,20 @@ class WarmSolver:
         self._parse_error = pddl_parser.ParseError
         self._lisp = lisp_parser
         self._parsing = parsing_functions
+        self._pddl = pddl
+        self._domain: tuple[str, bytes] | None = None
+        """The last domain text and its parse, pickled (the translator changes the objects it is given)."""
+        # The translator reads its options from a module global, which nothing in it writes: set once (argparse
+        # on every call was a millisecond of each translation).
+        options.set_options(["domain.pddl", "problem.pddl"])
 
     def translate(self, domain_text: str, problem_text: str) -> tuple[str, str]:
         """PDDL text -> (SAS text, translator log). Raises SolverError on bad PDDL."""
         with self._lock:
-            # The translator reads its options from a module global; set them fresh for every call.
-            self._options.set_options(["domain.pddl", "problem.pddl"])
             log = io.StringIO()
             try:
                 with contextlib.redirect_stdout(log):
-                    domain = self._lisp.parse_nested_list(io.StringIO(domain_text))
-                    problem = self._lisp.parse_nested_list(io.StringIO(problem_text))
-                    task = self._parsing.parse_task(domain, problem)
+                    task = self._parse_task(domain_text, problem_text)
                     self._normalize.normalize(task)
                     sas_task = self._translate_main.pddl_to_sas(task)
                     out = io.StringIO()
@@ -117,6 +120,44 @@ class WarmSolver:
             except SystemExit as exc:  # the translator exits on some input errors
                 raise SolverError(f"invalid PDDL: {log.getvalue().strip().splitlines()[-1:]} {exc}") from None
             return out.getvalue(), log.getvalue()
+
+    def _parse_task(self, domain_text: str, problem_text: str):  # noqa: ANN202 (the translator's pddl.Task)
+        """The translator's ``parse_task``, with the domain parsed once per domain text.
+
+        A feasibility loop solves the same domain again and again (only the problem's bans and
+        initial state change), and parsing it was about a third of a translation. The parse is kept
+        pickled and unpickled per call: normalising the task changes its actions in place, and a
+        pickle copies them faster than parsing them again. What follows the domain is
+        ``parse_task``'s own code (fast_downward/translate/pddl_parser/parsing_functions.py);
+        tests/planner/test_solver.py holds the SAS text equal to the stock path's.
+        """
+        parsing = self._parsing
+        problem_list = self._lisp.parse_nested_list(io.StringIO(problem_text))
+        if self._domain is None or self._domain[0] != domain_text:
+            domain_list = self._lisp.parse_nested_list(io.StringIO(domain_text))
+            if not isinstance(domain_list, list):
+                return parsing.parse_task(domain_list, problem_list)  # its own error
+            parsed = tuple(parsing.parse_domain_pddl(parsing.Context(), domain_list))
+            self._domain = (domain_text, pickle.dumps(parsed, protocol=pickle.HIGHEST_PROTOCOL))
+        (domain_name, domain_requirements, types, type_dict, constants, predicates, predicate_dict, functions,
+         actions, axioms) = pickle.loads(self._domain[1])
+        context = parsing.Context()
+        if not isinstance(problem_list, list):
+            context.error("Invalid definition of a PDDL problem.")
+        problem_name, problem_domain_name, problem_requirements, objects, init, goal, use_metric = \
+            parsing.parse_problem_pddl(context, problem_list, type_dict, predicate_dict, {c.name for c in constants})
+        if domain_name != problem_domain_name:
+            context.error(f"The domain name specified by the problem file ({problem_domain_name}) does not match "
+                          f"the name specified by the domain file ({domain_name}).")
+        pddl = self._pddl
+        requirements = pddl.Requirements(sorted(set(domain_requirements.requirements
+                                                    + problem_requirements.requirements)))
+        objects = constants + objects
+        parsing.check_for_duplicates(context, [o.name for o in objects], "object")
+        parsing.check_for_duplicates(context, [a.name for a in actions], "action")
+        init += [pddl.Atom("=", (obj.name, obj.name)) for obj in objects]
+        return pddl.Task(domain_name, problem_name, requirements, types, objects, predicates, functions, init, goal,
+                         actions, axioms, use_metric)
 
     def solve(self, domain_text: str, problem_text: str) -> SolveResult:
         """Translate in-process, search in a subprocess, return the optimal plan or infeasible.

@@ -24,3 +24,46 @@ def test_the_warm_solver_keeps_a_search_process_ready_and_replaces_a_dead_one():
     finally:
         solver.close()
     assert solver._standby is None
+
+
+def _stock_sas(domain_text: str, problem_text: str) -> str:
+    """The translator as its own driver runs it: parse_task on both texts, every time."""
+    import contextlib
+    import io
+
+    from fast_downward.translate import main as translate_main
+    from fast_downward.translate import normalize, options
+    from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
+
+    options.set_options(["domain.pddl", "problem.pddl"])
+    with contextlib.redirect_stdout(io.StringIO()):
+        task = parsing_functions.parse_task(lisp_parser.parse_nested_list(io.StringIO(domain_text)),
+                                            lisp_parser.parse_nested_list(io.StringIO(problem_text)))
+        normalize.normalize(task)
+        out = io.StringIO()
+        translate_main.pddl_to_sas(task).output(out)
+    return out.getvalue()
+
+
+def test_the_domain_parsed_once_translates_every_problem_as_the_stock_translator_does():
+    """The warm solver parses a domain once and reuses it for every problem of it: the SAS text must be
+    the stock translator's, byte for byte, for every shipped scene and generated ones, for problems with
+    bans and for the same problem again (the translator changes the task it is given; the kept parse must
+    not see that), switching between domains."""
+    from services.corpus.generator import corpus_scene
+    from services.kernel.scene_loader import scene_from_dict
+
+    scenes_dir = Path(__file__).resolve().parents[2] / "scenes"
+    scenes = [load_scene(p) for p in sorted(scenes_dir.glob("*.json"))]
+    scenes += [scene_from_dict(corpus_scene(seed), source=f"corpus {seed}") for seed in range(6)]
+    solver = WarmSolver()
+    try:
+        for scene in scenes:
+            domain = domain_pddl(scene)
+            tools = sorted(o.name for o in scene.objects if o.affordances)
+            problems = [problem_pddl(scene), problem_pddl(scene, prune=True),
+                        problem_pddl(scene, banned=[("banned_reach", tools[0], "loc1")])]
+            for problem in [*problems, problems[0]]:
+                assert solver.translate(domain, problem)[0] == _stock_sas(domain, problem), scene.name
+    finally:
+        solver.close()
