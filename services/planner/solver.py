@@ -125,7 +125,8 @@ class WarmSolver:
         """The translator's ``parse_task``, with the domain parsed once per domain text.
 
         A feasibility loop solves the same domain again and again (only the problem's bans and
-        initial state change), and parsing it was about a third of a translation. The parse is kept
+        initial state change), and parsing it was a sixth of a translation (demo 1: 23.0 -> 19.7 ms,
+        measured interleaved in one process). The parse is kept
         pickled and unpickled per call: normalising the task changes its actions in place, and a
         pickle copies them faster than parsing them again. What follows the domain is
         ``parse_task``'s own code (fast_downward/translate/pddl_parser/parsing_functions.py);
