@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.kernel import messages as m
-from services.kernel.contents import manipulation_point, tool_tip
+from services.kernel.contents import inside_open_box, is_container, manipulation_point, tool_tip
 from services.kernel.scene import Scene, SceneObject
 
 GripperFn = Callable[[m.BaseState, m.ArmState], np.ndarray]
@@ -58,14 +58,24 @@ def robot_at_facts(scene: Scene, poses: Mapping[str, m.Pose], effector: np.ndarr
     if effector is None:
         return set()
     facts = set()
+    ex, ey, ez = (float(v) for v in effector)
+    near_sq = (tolerance_m + NEAR_SLACK_M) ** 2
     for obj in scene.objects:
         if obj.name == held or obj.name not in poses:
             continue
         for k, point in enumerate(points(obj, poses[obj.name]), start=1):
+            px, py, pz = point
+            if (px - ex) ** 2 + (py - ey) ** 2 + (pz - ez) ** 2 > near_sq:
+                continue  # far off: most points at most frames, told apart in floats without numpy
             gap_m = float(np.linalg.norm(point - effector))
             if gap_m <= tolerance_m:
                 facts.add(f"robot_at({obj.name},loc{k})")
     return facts
+
+
+NEAR_SLACK_M = 1e-9
+"""robot_at_facts measures the exact distance only of points within the tolerance plus this of the end
+effector by a cheaper sum of squares; the slack keeps that test's rounding on the safe side."""
 
 
 class PointsMemo:
@@ -104,3 +114,42 @@ def fact_object(fact: str) -> str:
         return "robot"
     return fact[fact.index("(") + 1 :].rstrip(")").split(",")[0]
 
+
+
+class InsideMemo:
+    """:func:`services.kernel.contents.inside_pairs`, each (tool, container) pair kept while both stand still.
+
+    While the robot carries a tool its pose changes at every frame (240 Hz), and every other tool
+    and container stands still: only the pairs of the moving tool need the geometry again.
+    """
+
+    def __init__(self, scene: Scene, margin_m: float) -> None:
+        self.tools = [o for o in scene.objects if o.affordances]
+        self.containers = [o for o in scene.objects if is_container(o)]
+        self.margin_m = margin_m
+        self._pairs: dict[tuple[str, str], tuple[m.Pose, m.Pose, bool]] = {}
+
+    def __call__(self, poses: Mapping[str, m.Pose]) -> set[tuple[str, str]]:
+        out: set[tuple[str, str]] = set()
+        for tool in self.tools:
+            tool_pose = poses.get(tool.name)
+            if tool_pose is None:
+                continue
+            tips: list[np.ndarray] | None = None
+            for box in self.containers:
+                box_pose = poses.get(box.name)
+                if box.name == tool.name or box_pose is None:
+                    continue
+                kept = self._pairs.get((tool.name, box.name))
+                if kept is not None and kept[0] == tool_pose and kept[1] == box_pose:
+                    inside = kept[2]
+                else:
+                    if tips is None:
+                        tips = [tool_tip(tool_pose, a) for a in tool.affordances]
+                    p = box.properties
+                    inside = any(inside_open_box(box_pose, p.length, p.width, p.height, tip, self.margin_m)
+                                 for tip in tips)
+                    self._pairs[(tool.name, box.name)] = (tool_pose, box_pose, inside)
+                if inside:
+                    out.add((tool.name, box.name))
+        return out

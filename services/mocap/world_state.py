@@ -102,8 +102,7 @@ class WorldStateEstimator:
         # Only tools (affordances) and containers take part in facts; the rest is clutter to them.
         self._fact_names = frozenset(o.name for o in scene.objects if o.affordances or c.is_container(o))
         self._facts_inputs: tuple | None = None
-        self._pairs_inputs: list[tuple[str, m.Pose]] | None = None
-        self._pairs: set[tuple[str, str]] = set()
+        self._inside = f.InsideMemo(scene, self.t.inside_margin_m)
         self._points = f.PointsMemo()
         self.facts = self._compute_facts()
 
@@ -195,7 +194,7 @@ class WorldStateEstimator:
             return list(self.facts)
         self._facts_inputs = inputs
         poses = {n: self.poses[n] for n in live}
-        pairs = self._inside_pairs(poses)
+        pairs = self._inside(poses)
         # derived contents are sticky: a ladle lifted out of the pot still carries the soup
         self.has = c.propagate_has(self.scene, self._current_has(), pairs, observed=self.observed_has)
         for name in self.observed_has:
@@ -203,18 +202,6 @@ class WorldStateEstimator:
         effector = f.end_effector(self.scene, poses, self.robot, self.gripper)
         at = f.robot_at_facts(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m, self._points)
         return f.fact_strings(pairs, self.has, self.robot, at, live)
-
-    def _inside_pairs(self, poses: dict[str, m.Pose]) -> set[tuple[str, str]]:
-        """c.inside_pairs of these poses; the last result again while no tool or container moved.
-
-        While the robot drives with nothing in hand only its own pose changes, and the pairs
-        are a function of the others' poses alone.
-        """
-        inputs = [(n, p) for n, p in poses.items() if n in self._fact_names]
-        if inputs != self._pairs_inputs:
-            self._pairs_inputs = inputs
-            self._pairs = c.inside_pairs(self.scene, poses, self.t.inside_margin_m)
-        return set(self._pairs)
 
     def _event(self, kind: str, obj: str, detail: str = "") -> m.WorldEvent:
         return m.WorldEvent(kind=kind, object=obj, detail=detail)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.kernel import messages as m
-from services.kernel.pose import quat_from_yaw
+from services.kernel.pose import quat_from_yaw, scene_pose
 from services.mocap.frames import ContentsObservation
 from services.mocap.world_state import NS_PER_S, Thresholds
 from tests.mocap.helpers import MS, estimator, robot_state, run_frames, scene_frame
@@ -266,17 +266,18 @@ def test_an_object_carried_away_by_hand_is_news_not_a_stream():
 
 def test_a_still_world_reuses_its_facts_and_a_change_is_seen_on_its_frame(monkeypatch):
     """Facts are geometry per frame at 240 Hz; while nothing they depend on changes they are reused."""
-    from services.mocap import world_state
+    from services.mocap import facts
 
     scene = demo1()
     est = estimator(scene)
     calls = []
-    real = world_state.c.inside_pairs
-    monkeypatch.setattr(world_state.c, "inside_pairs", lambda *a, **kw: calls.append(1) or real(*a, **kw))
+    real = facts.inside_open_box
+    monkeypatch.setattr(facts, "inside_open_box", lambda *a, **kw: calls.append(1) or real(*a, **kw))
     run_frames(est, scene, 0, 240)
-    assert len(calls) <= 1, "a second of still frames recomputed the geometry"
+    assert calls == [], "a second of still frames recomputed the geometry"
     dipped = est.on_frame(scene_frame(scene, NS_PER_S, 240, moved={"ladle": LADLE_IN_POT}))
     assert "inside(ladle,pot)" in dipped.state.facts and "has_liquid(ladle)" in dipped.state.facts
+    assert calls, "the ladle moved: its pairs were computed again"
     # contents seen by perception count at once too, though no pose moved
     seen = ContentsObservation(stamp_ns=NS_PER_S + MS, has={"pot": [], "ladle": [], "bowl": ["liquid"]},
                                present={"pot": True, "ladle": True, "bowl": True})
@@ -304,3 +305,25 @@ def test_nothing_is_published_before_the_first_frame():
     assert first.state is not None and first.state.held == "ladle"
     ladle = next(o for o in first.state.objects if o.name == "ladle")
     assert ladle.pose.position == pytest.approx(carried)
+
+
+def test_the_kept_inside_pairs_are_the_kernels_for_any_sequence_of_poses():
+    """InsideMemo reuses a pair's answer while both its poses are the same: over random sequences where
+    a few bodies move at a time (and sometimes back to where they were), it answers c.inside_pairs."""
+    import random
+
+    from services.kernel import contents
+    from services.mocap.facts import InsideMemo
+
+    scene = demo1()
+    memo = InsideMemo(scene, 0.01)
+    rng = random.Random(7)
+    poses = {o.name: scene_pose(o.pose) for o in scene.objects}
+    names = sorted(poses)
+    pot = poses["pot"].position
+    spots = [LADLE_IN_POT, (pot[0] + 0.3, pot[1], pot[2]), poses["ladle"].position, (pot[0], pot[1], pot[2] + 0.1)]
+    for _ in range(300):
+        for name in rng.sample(names, rng.randint(1, 2)):
+            x, y, z = rng.choice(spots)
+            poses[name] = m.Pose(position=(x + rng.choice((0.0, 0.05)), y, z), orientation=poses[name].orientation)
+        assert memo(poses) == contents.inside_pairs(scene, poses, 0.01)
