@@ -202,17 +202,27 @@ def robot_queries(
     """Swept volumes of the arm tube, the wrist mount, the gripper and its fingers (open to ``aperture_m``)
     moving from (lift, ext) a to b (or, with forward_m, held at a while the base drives forward_m
     along its +x), bloated by clearance_m."""
+    return [_part_query(base, part, a, b, forward_m, clearance_m) for part in st.arm_parts(aperture_m)]
+
+
+def robot_part_query(
+    base: BaseState, index: int, a: tuple[float, float], b: tuple[float, float],
+    aperture_m: float = st.GRIPPER_MAX_M,
+) -> Query:
+    """``robot_queries(base, a, b, aperture_m=aperture_m)[index]`` alone (the lift search's bisection asks for
+    one part at a time)."""
+    return _part_query(base, st.arm_parts(aperture_m)[index], a, b, 0.0, ARM_CLEARANCE_M)
+
+
+def _part_query(base: BaseState, part: st.ArmPart, a: tuple[float, float], b: tuple[float, float],
+                forward_m: float, clearance_m: float) -> Query:
     c = clearance_m
-    f = forward_m
     z_lo, z_hi = min(a[0], b[0]), max(a[0], b[0])
     d_lo, d_hi = min(a[1], b[1]), max(a[1], b[1])
-    out = []
-    for part in st.arm_parts(aperture_m):
-        far, near = part.y
-        y_hi = -st.ARM_TUBE_BACK_Y_M if near is None else -(near + d_lo) + c
-        out.append(base_box(base, (part.x[0] - c, part.x[1] + c + f), (-(far + d_hi) - c, y_hi),
-                            (z_lo + part.z[0] - c, z_hi + part.z[1] + c)))
-    return out
+    far, near = part.y
+    y_hi = -st.ARM_TUBE_BACK_Y_M if near is None else -(near + d_lo) + c
+    return base_box(base, (part.x[0] - c, part.x[1] + c + forward_m), (-(far + d_hi) - c, y_hi),
+                    (z_lo + part.z[0] - c, z_hi + part.z[1] + c))
 
 
 def tool_queries(
@@ -344,13 +354,21 @@ def arm_waypoints(
         return goal
     theta, z_goal, d_goal = goal
     turned = BaseState(base.x, base.y, theta)
+    lower_exclude = frozenset(exclude | {target} if (case == "reach" and target) else exclude)
+    tip_only = target if case == "place" else None
+    # The lowering ends in the goal configuration: if that touches something, no lift height helps, and
+    # the lift search (most of a failing sample's time: a tool too long for a pot fails so at most base
+    # poses around it) is not needed to say so.
+    hit = segment_hit(collision_world, turned, (z_goal, d_goal), (z_goal, d_goal), carried, lower_exclude,
+                      tip_only=tip_only)
+    if hit is not None:
+        return ArmResult(False, [], f"lowering to {z_goal:.2f} m hits {hit}", theta, "arm_collision", hit)
     z_clear = clear_height(collision_world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base,
                            rise_memo)
     if isinstance(z_clear, ArmResult):
         return z_clear
-    lower_exclude = exclude | {target} if (case == "reach" and target) else exclude
     hit = segment_hit(collision_world, turned, (z_clear, d_goal), (z_goal, d_goal), carried,
-                      frozenset(lower_exclude), tip_only=target if case == "place" else None)
+                      lower_exclude, tip_only=tip_only)
     if hit is not None:
         return ArmResult(False, [], f"lowering from {z_clear:.2f} m to {z_goal:.2f} m hits {hit}", theta,
                          "arm_collision", hit)
@@ -419,7 +437,7 @@ def clear_height(
         """Volume ``index`` of those segment_hit checks for the extension at height z: the arm tube,
         the wrist, the gripper, the fingers, then the held tool's pieces (None: the piece has no volume)."""
         if index < ROBOT_PARTS:
-            return robot_queries(turned, (z, d0), (z, d_goal), aperture_m=aperture)[index]
+            return robot_part_query(turned, index, (z, d0), (z, d_goal), aperture)
         assert carried is not None
         hull = carried.sweep(0.0, d_goal - d0, 0.0, index - ROBOT_PARTS)
         if hull is None:
