@@ -2,7 +2,8 @@
 
 The base turns so the goal lies on the arm's line (base -y), then the lift is searched
 in 1 cm steps from the goal height upward until the arm, the gripper and the held tool
-can extend above the goal; the arm then lowers to it. Every waypoint-to-waypoint
+can extend above the goal; the arm then lowers to it (a goal configuration that touches something fails
+before the search: the lowering would end in it). Every waypoint-to-waypoint
 segment moves one joint, and each segment is checked as the swept volume of the arm
 tube, the gripper box (both bloated by ARM_CLEARANCE_M) and the held tool, so nothing
 between waypoints is left unchecked. Retraction (after a grasp, after releasing, before
