@@ -231,16 +231,23 @@ def tool_queries(
 ) -> list[Query]:
     """The held object's swept hulls (one per convex piece) for an arm move a -> b (or a base drive of
     forward_m at a); a piece with no volume has none."""
+    out = [tool_piece_query(base, carried, a, b, piece, forward_m) for piece in range(len(carried.pieces()))]
+    return [q for q in out if q is not None]
+
+
+def tool_piece_query(
+    base: BaseState, carried: Carried, a: tuple[float, float], b: tuple[float, float], piece: int,
+    forward_m: float = 0.0,
+) -> Query | None:
+    """One convex piece of ``tool_queries`` (None: it has no volume)."""
+    hull = carried.sweep(b[0] - a[0], b[1] - a[1], forward_m, piece)
+    if hull is None:
+        return None
     c, s = math.cos(base.theta), math.sin(base.theta)
     tf = np.eye(4)
     tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     tf[:3, 3] = st.base_to_world(base, st.gripper_in_base(a[0], a[1]))
-    out = []
-    for piece in range(len(carried.pieces())):
-        hull = carried.sweep(b[0] - a[0], b[1] - a[1], forward_m, piece)
-        if hull is not None:
-            out.append(hull_at(hull, tf))
-    return out
+    return hull_at(hull, tf)
 
 
 def tip_world(base: BaseState, carried: Carried | None, arm: tuple[float, float]) -> np.ndarray:
@@ -440,14 +447,7 @@ def clear_height(
         if index < ROBOT_PARTS:
             return robot_part_query(turned, index, (z, d0), (z, d_goal), aperture)
         assert carried is not None
-        hull = carried.sweep(0.0, d_goal - d0, 0.0, index - ROBOT_PARTS)
-        if hull is None:
-            return None
-        c, s = math.cos(turned.theta), math.sin(turned.theta)
-        tf = np.eye(4)
-        tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-        tf[:3, 3] = st.base_to_world(turned, st.gripper_in_base(z, d0))
-        return hull_at(hull, tf)
+        return tool_piece_query(turned, carried, (z, d0), (z, d_goal), index - ROBOT_PARTS)
 
     def extension(z: float) -> tuple[list[tuple[Query, frozenset[str]]], list[int]]:
         """The volumes at height z, each with what it ignores, and each one's ``volume`` index."""
