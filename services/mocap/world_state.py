@@ -89,6 +89,8 @@ class WorldStateEstimator:
         self._moved_ref: dict[str, tuple[float, float, float]] = {
             n: self.poses[n].position for n in self.names}
         self._published: m.WorldState | None = None
+        self._published_structure: tuple | None = None
+        self._published_poses: dict[str, m.Pose] = {}
         self._last_publish_ns: int | None = None
         self._started_ns: int | None = None
         self._frame_ns: int | None = None
@@ -247,26 +249,33 @@ class WorldStateEstimator:
                             objects=objects, facts=list(self.facts), held=self.robot.held,
                             held_loc=self.robot.held_loc, robot_stamp_ns=self._robot_stamp_ns)
 
-    def _poses_changed(self, old: m.WorldState, new: m.WorldState) -> bool:
-        ob, nb = old.robot, new.robot
+    def _structure(self, live: list[str]) -> tuple:
+        """What makes a world state structurally new: what is held and where, which objects, tracked or not."""
+        return (self.robot.held, self.robot.held_loc, tuple((n, n not in self.lost) for n in live))
+
+    def _poses_changed(self, old: m.WorldState, live: list[str]) -> bool:
+        """Whether the robot, the arm or an object moved past the thresholds since ``old`` was published
+        (read from the estimator's own state: the candidate state is built only when it is published)."""
+        ob, nb = old.robot, self.robot.base
         if math.dist((ob.x, ob.y), (nb.x, nb.y)) > self.t.position_m:
             return True
         if abs(math.remainder(ob.theta - nb.theta, math.tau)) > self.t.angle_rad:
             return True
-        if (abs(old.arm.lift_m - new.arm.lift_m) > self.t.arm_m
-                or abs(old.arm.extension_m - new.arm.extension_m) > self.t.arm_m
-                or abs(old.arm.gripper_m - new.arm.gripper_m) > self.t.arm_m):
+        arm = self.robot.arm
+        if (abs(old.arm.lift_m - arm.lift_m) > self.t.arm_m
+                or abs(old.arm.extension_m - arm.extension_m) > self.t.arm_m
+                or abs(old.arm.gripper_m - arm.gripper_m) > self.t.arm_m):
             return True
-        before = {o.name: o.pose for o in old.objects}
-        for obj in new.objects:
-            prev = before.get(obj.name)
+        before = self._published_poses
+        for name in live:
+            prev, pose = before.get(name), self.poses[name]
             if prev is None:
                 return True
-            if prev == obj.pose:
+            if prev == pose:
                 continue  # unchanged: no need for the distance and the angle
-            if math.dist(prev.position, obj.pose.position) > self.t.position_m:
+            if math.dist(prev.position, pose.position) > self.t.position_m:
                 return True
-            if angle_between(prev.orientation, obj.pose.orientation) > self.t.angle_rad:
+            if angle_between(prev.orientation, pose.orientation) > self.t.angle_rad:
                 return True
         return False
 
@@ -291,22 +300,23 @@ class WorldStateEstimator:
         self.facts = facts
         events.sort(key=lambda e: (_EVENT_ORDER[e.kind], e.object, e.detail))
 
-        candidate = self._snapshot()
+        live = self._live_names()
+        structure = self._structure(live)
         prev = self._published
         settled = self._settle_at_ns is not None and self._frame_ns is not None \
             and self._frame_ns >= self._settle_at_ns
         if settled:
             self._settle_at_ns = None
-        structural = (prev is None or bool(events) or settled or prev.held != candidate.held
-                      or prev.held_loc != candidate.held_loc
-                      or [(o.name, o.tracked) for o in prev.objects]
-                      != [(o.name, o.tracked) for o in candidate.objects])
+        structural = prev is None or bool(events) or settled or structure != self._published_structure
         since = None if self._last_publish_ns is None else now_ns - self._last_publish_ns
-        changed = structural or (self._poses_changed(prev, candidate)  # type: ignore[arg-type]
+        changed = structural or (self._poses_changed(prev, live)  # type: ignore[arg-type]
                                  and (since is None or since >= self.t.min_period_ns))
         steady = since is not None and since >= self.t.steady_period_ns
         if not (changed or steady):
             return Update(stamp_ns=now_ns, events=[])
+        candidate = self._snapshot()
+        self._published_structure = structure
+        self._published_poses = {o.name: o.pose for o in candidate.objects}
         if changed:
             self.revision += 1
             candidate.revision = self.revision
