@@ -80,14 +80,17 @@ def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
     assert "infeasible" in episode.out
     plans = episode.of(m.PLAN)
     if "has_liquid(pot)" not in plans[-1].cause and [p.plan_id for p in plans] == [0]:
-        # A recorder bug, open in issue 21, not found yet: about 1 run in 10 under load the log lacks the
-        # replan's PlanMsg, although the planner published it (a debug print after the put showed it), a
+        # A known loss, open in issue 21, not found yet: about 1 run in 10 to 20 under load the log lacks
+        # the replan's PlanMsg, although the planner published it (a debug print after the put showed it), a
         # probe subscribed to tamp/** on the same router received it, and the planner's stop command and
-        # final status, published within 2 ms after it, are in the log; the recorder counted no drop, no
-        # late sample and no gap (a longer linger after SIGINT did not help). The episode itself behaved
-        # (asserted above); only the log's completeness is excused here, and only for this message.
-        pytest.xfail("known recorder bug (issue 21): the log lacks the replan's PlanMsg; recorder counts: "
-                     f"{episode.metadata().get(RECORDER_METADATA)}")
+        # final status, published within 20 ms after it, are in the log; the recorder counted no drop, no
+        # late sample and no gap (a longer linger after SIGINT did not help). A debug print in the
+        # recorder's Zenoh callback showed (1 run of 18, 2026-12-17) that the callback never got the sample:
+        # it is lost on the way from the router to the recorder's subscriber, not in the recorder. The
+        # episode itself behaved (asserted above); only the log's completeness is excused here, and only for
+        # this message.
+        pytest.xfail("known loss (issue 21): the recorder's subscriber never got the replan's PlanMsg; "
+                     f"recorder counts: {episode.metadata().get(RECORDER_METADATA)}")
     assert "has_liquid(pot)" in plans[-1].cause, [(p.plan_id, p.cause) for p in plans]
 
 
