@@ -4,9 +4,8 @@ Hypothesis profile of `make test-fast` (tests/tiers.py).
 Several tests read the same episode (a shipped scene run with `tamp up --speed 0`): the contact judge
 audits every one, the demo tests check demos 2 and 3's plans, the determinism test compares demo 1 with
 a second run, the soak checks clutter30 reaches the goal. Running each once saves five episodes. They
-share the episodes only within one pytest process, so under pytest-xdist the tests of one scene carry
-``xdist_group("shipped-<scene>")`` (tests.tiers.shipped) and run with ``--dist loadgroup`` on the worker
-that runs that scene's episode; different scenes run on different workers.
+share the episodes only within one pytest process, so under pytest-xdist those tests carry
+``xdist_group("shipped")`` (tests.tiers.SHIPPED) and run with ``--dist loadgroup`` on one worker.
 """
 
 from __future__ import annotations

@@ -22,12 +22,11 @@ from services.bus.session import parse_attachment
 from services.kernel import messages as m
 from tests.integration.episode import REPO, Episode, LiveEpisode, rate_hz
 from tests.paper import DEMO1_PLAN, texts
-from tests.tiers import shipped
+from tests.tiers import SHIPPED
 
-pytestmark = pytest.mark.integration
-DEMO1 = shipped("soup_demo1")
+pytestmark = [pytest.mark.integration, SHIPPED]
 """The demo1 fixture is per pytest process, and the determinism test reads it with the shipped soup_demo1:
-every test of the fixture runs on the worker that runs the shipped soup_demo1."""
+the whole module runs on the worker that holds the shipped episodes."""
 
 
 class Probe:
@@ -73,7 +72,6 @@ def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
     return episode, probe, pids
 
 
-@DEMO1
 def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     episode, _, pids = demo1
     assert episode.code == 0, episode.out
@@ -84,7 +82,6 @@ def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     assert final.state == "succeeded" and final.goal_holds
 
 
-@DEMO1
 def test_independent_subscriber_sees_nothing_the_log_lacks(demo1) -> None:
     episode, probe, _ = demo1
     assert probe.unlabelled == 0, "every message carries its sender/seq attachment"
@@ -93,7 +90,6 @@ def test_independent_subscriber_sees_nothing_the_log_lacks(demo1) -> None:
     assert not missing, sorted(missing)[:10]
 
 
-@DEMO1
 def test_every_channel_has_a_schema_and_no_sequence_gaps(demo1) -> None:
     episode, _, _ = demo1
     channels = episode.channels()
@@ -105,7 +101,6 @@ def test_every_channel_has_a_schema_and_no_sequence_gaps(demo1) -> None:
     assert int(meta["messages"]) == len(episode.keys)
 
 
-@DEMO1
 def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
     episode, _, _ = demo1
     requests = {r.request_id for r in episode.of(m.MOTION_REQUEST)}
@@ -120,7 +115,6 @@ def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
     assert episode.of(m.SCENE) and episode.of(m.TASK)
 
 
-@DEMO1
 def test_rates_of_the_time_base(demo1) -> None:
     """Mocap frames at 240 Hz of sim time, robot state at the bridge's 50 Hz, world state only on change."""
     episode, _, _ = demo1
@@ -138,7 +132,6 @@ def test_rates_of_the_time_base(demo1) -> None:
     assert revisions == sorted(revisions)
 
 
-@DEMO1
 def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_path) -> None:
     episode, _, _ = demo1
     rrd = tmp_path / "x.rrd"
@@ -159,7 +152,6 @@ def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_
     assert translations > 1000
 
 
-@DEMO1
 def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
     episode, _, _ = demo1
     proc = subprocess.run([sys.executable, "-m", "services.cli", "replay", str(episode.log), "--verify"],
@@ -168,7 +160,6 @@ def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
     assert "different 0" in proc.stdout + proc.stderr
 
 
-@DEMO1
 def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Callable[[str], Episode]) -> None:
     """Planner and motion outputs depend only on inputs and seeds (what --verify relies on).
 
@@ -211,10 +202,7 @@ def _without_header(msg):
     return msg
 
 
-@pytest.mark.parametrize(("scene", "tool", "steps"), [
-    pytest.param("soup_demo2", "ladle", 5, marks=shipped("soup_demo2")),
-    pytest.param("soup_demo3", "cup", 7, marks=shipped("soup_demo3")),
-])
+@pytest.mark.parametrize(("scene", "tool", "steps"), [("soup_demo2", "ladle", 5), ("soup_demo3", "cup", 7)])
 def test_demos_2_and_3_reach_the_goal(shipped_episode: Callable[[str], Episode], scene: str, tool: str,
                                       steps: int) -> None:
     episode = shipped_episode(scene)
