@@ -43,6 +43,10 @@ def parse_attachment(raw: bytes | None) -> tuple[str, int, int] | None:
         return None
 
 
+CLOSE_WAIT_S = 2.0
+"""How long Bus.close() waits for puts under way on other threads."""
+
+
 class DropCounter:
     """Thread-safe counts of dropped payloads by key."""
 
@@ -82,6 +86,10 @@ class Bus:
         self._lock = threading.Lock()
         self._token: Any = None
         self._closed = False
+        self._puts = threading.Condition()
+        self._in_flight = 0
+        """Puts under way: close() waits for them (a publisher undeclared during its put raised "Already
+        borrowed" from the binding, and the service exited with a traceback)."""
         self._latest = LatestSamples(self.session)
 
     # -- publishing ---------------------------------------------------------
@@ -113,21 +121,46 @@ class Bus:
         header = self.next_header(key, stamp_ns)
         msg.header = header
         payload, attachment = m.encode(msg), attachment_for(header)
-        self._publisher(key, topic.reliable).put(payload, attachment=attachment)
-        if topic.latest:  # answered to a late joiner's get (services.bus.latest)
-            self._latest.keep(key, payload, attachment, str(zenoh.Encoding.APPLICATION_JSON))
+        if not self._begin_put(key):
+            return msg
+        try:
+            self._publisher(key, topic.reliable).put(payload, attachment=attachment)
+            if topic.latest:  # answered to a late joiner's get (services.bus.latest)
+                self._latest.keep(key, payload, attachment, str(zenoh.Encoding.APPLICATION_JSON))
+        finally:
+            self._end_put()
         return msg
+
+    def _begin_put(self, key: str) -> bool:
+        """Count a put as under way; False (and a drop counted on ``closed/<key>``) once the bus is closing."""
+        with self._puts:
+            if self._closed:
+                self.drops.count(f"closed/{key}")
+                return False
+            self._in_flight += 1
+            return True
+
+    def _end_put(self) -> None:
+        with self._puts:
+            self._in_flight -= 1
+            if not self._in_flight:
+                self._puts.notify_all()
 
     def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
                     stamp_ns: int | None = None) -> m.Header:
         """Put an already-encoded payload (e.g. Foxglove protobuf) with a header attachment."""
         header = self.next_header(key, stamp_ns)
-        pub = self._publishers.get(key)
-        if pub is None:
-            pub = self._publishers[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK,
-                reliability=zenoh.Reliability.RELIABLE, encoding=zenoh.Encoding(encoding))
-        pub.put(payload, attachment=attachment_for(header))
+        if not self._begin_put(key):
+            return header
+        try:
+            pub = self._publishers.get(key)
+            if pub is None:
+                pub = self._publishers[key] = self.session.declare_publisher(
+                    key, congestion_control=zenoh.CongestionControl.BLOCK,
+                    reliability=zenoh.Reliability.RELIABLE, encoding=zenoh.Encoding(encoding))
+            pub.put(payload, attachment=attachment_for(header))
+        finally:
+            self._end_put()
         return header
 
     def log(self, level: str, text: str) -> None:
@@ -196,18 +229,26 @@ class Bus:
         return missing
 
     def close(self) -> None:
-        """Undeclare everything and close the session (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
+        """Undeclare everything and close the session (idempotent).
+
+        Puts from other threads (a reply finishing as the service stops) are let finish first, up to
+        CLOSE_WAIT_S (a put that blocks on a congested link may take longer: its publisher is then left to
+        the session's close); later ones are not sent and are counted as drops (``closed/<key>``)."""
+        with self._puts:
+            if self._closed:
+                return
+            self._closed = True
+            self._puts.wait_for(lambda: not self._in_flight, timeout=CLOSE_WAIT_S)
+            busy = self._in_flight > 0
         try:
             if self._token is not None:
                 self._token.undeclare()
             self._latest.close()
             for sub in self._subscribers:
                 sub.undeclare()
-            for pub in self._publishers.values():
-                pub.undeclare()
+            if not busy:
+                for pub in self._publishers.values():
+                    pub.undeclare()
             self.session.close()
         except zenoh.ZError:
             pass
