@@ -74,13 +74,19 @@ def run(quick: bool = False) -> list[dict[str, Any]]:
     scene = load_scene(ROOT / "scenes" / "soup_demo1.json")
     domain, problem = domain_pddl(scene), problem_pddl(scene)
     solver.solve(domain, problem)  # first call loads the binary into the page cache
-    repeats = 5 if quick else 21
-    warm = _median_time(lambda: solver.solve(domain, problem), repeats)
+    rounds = 3 if quick else 7
+    warm_times: list[float] = []
+    cold_times: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
         d, p = Path(tmp) / "domain.pddl", Path(tmp) / "problem.pddl"
         d.write_text(domain)
         p.write_text(problem)
-        cold = _median_time(lambda: solve_cold_cli(d, p), 3 if quick else 7)
+        # interleaved, three warm solves to one cold: this machine's speed drifts by a third over seconds,
+        # and a ratio of two blocks measured one after the other measured the drift as much as the solvers
+        for _ in range(rounds):
+            warm_times += [_median_time(lambda: solver.solve(domain, problem), 1) for _ in range(3)]
+            cold_times.append(_median_time(lambda: solve_cold_cli(d, p), 1))
+    warm, cold = statistics.median(warm_times), statistics.median(cold_times)
     rows = [{"name": "demo1 plan (warm solver)", "value": warm * 1000, "unit": "ms",
              "baseline": cold * 1000, "ratio": cold / warm}]
     sizes = (5, 10, 20) if quick else (5, 10, 20, 50, 100)

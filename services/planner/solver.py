@@ -5,7 +5,7 @@ translator and writes files on every call; for the small problems of a
 feasibility loop that start-up dominates. Here the translator package is
 imported once and called on the PDDL text, and only the C++ search runs as a
 subprocess, reading the SAS task on stdin in a private temporary directory.
-A solve leaves the next search process started and waiting for its task (a
+A solve starts the next search process while its own search runs (a
 feasibility loop and every replan solve again), so loading the binary is not
 on the next solve's path; a process that has died meanwhile is replaced.
 ``solve_cold_cli`` runs the stock driver, as the benchmark's baseline.
@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import gc
 import importlib.util
 import io
 import os
@@ -34,8 +35,10 @@ from services.kernel.errors import TampError
 from services.kernel.step import Step
 from services.planner.step_deadlines import decode_action
 
-SEARCH = "astar(lmcut())"
-"""Optimal search: A* with the admissible LM-cut heuristic."""
+SEARCH = "astar(lmcut(verbosity=silent), verbosity=silent)"
+"""Optimal search: A* with the admissible LM-cut heuristic. Silent: its progress log is not read (the plan is
+in the plan file, a failure's reason in the last lines it still prints), and writing it was a tenth of a
+search of demo 1."""
 
 SEARCH_UNSOLVABLE_CODES = {11, 12}
 """Search exit codes meaning the task has no plan (unsolvable / exhausted)."""
@@ -106,7 +109,7 @@ class WarmSolver:
 
     def translate(self, domain_text: str, problem_text: str) -> tuple[str, str]:
         """PDDL text -> (SAS text, translator log). Raises SolverError on bad PDDL."""
-        with self._lock:
+        with self._lock, _gc_paused():
             log = io.StringIO()
             try:
                 with contextlib.redirect_stdout(log):
@@ -163,8 +166,8 @@ class WarmSolver:
     def solve(self, domain_text: str, problem_text: str) -> SolveResult:
         """Translate in-process, search in a subprocess, return the optimal plan or infeasible.
 
-        The search process was started by the previous solve (or is started now, first), so
-        that its start-up (loading a large binary) is not on this solve's path.
+        The search process was started during the previous solve's search (or is started now, first),
+        so that its start-up (loading a large binary) is not on this solve's path.
         """
         proc, tmp = self._search_process()
         try:
@@ -180,7 +183,7 @@ class WarmSolver:
             return self._finish_search(proc, sas, tmp)
         finally:
             shutil.rmtree(tmp, ignore_errors=True)
-            self._prepare_standby()
+            self._prepare_standby()  # already done during the search, unless it ended early
 
     def search_sas(self, sas: str) -> SolveResult:
         """Run the search binary on a SAS task and read its plan file."""
@@ -223,24 +226,48 @@ class WarmSolver:
             shutil.rmtree(standby[1], ignore_errors=True)
 
     def _start_search(self, tmp: str) -> subprocess.Popen:
-        plan_file = os.path.join(tmp, "sas_plan")
-        return subprocess.Popen(
-            [self._binary, "--search", self.search, "--internal-plan-file", plan_file],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
-        )
+        """A search process waiting on stdin; its output goes to a file in ``tmp``, read only if it fails
+        (reading it through pipes as it ended was a millisecond of every search)."""
+        with open(os.path.join(tmp, "search.log"), "wb") as out:
+            return subprocess.Popen(
+                [self._binary, "--search", self.search, "--internal-plan-file", os.path.join(tmp, "sas_plan")],
+                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, cwd=tmp,
+            )
 
     def _finish_search(self, proc: subprocess.Popen, sas: str, tmp: str) -> SolveResult:
+        assert proc.stdin is not None
         try:
-            out, err = proc.communicate(sas, timeout=self.timeout_s)
+            proc.stdin.write(sas.encode())
+            proc.stdin.close()
+        except BrokenPipeError:
+            pass  # it died before reading: its exit code and log say why
+        self._prepare_standby()  # while this search runs on the other core
+        try:
+            proc.wait(timeout=self.timeout_s)
         except subprocess.TimeoutExpired:
             _discard(proc)
             return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
         if proc.returncode in SEARCH_UNSOLVABLE_CODES:
             return SolveResult("infeasible", reason="search exhausted: goal unreachable")
         if proc.returncode != 0:
-            tail = (err or out).strip().splitlines()[-3:]
+            log = Path(tmp, "search.log").read_text(errors="replace")
+            tail = log.strip().splitlines()[-3:]
             raise SolverError(f"search failed with exit code {proc.returncode}: {' | '.join(tail)}")
         return parse_plan_file(os.path.join(tmp, "sas_plan"))
+
+
+@contextlib.contextmanager
+def _gc_paused():  # noqa: ANN202 (a context manager)
+    """The cyclic collector off while the translator runs: it makes tens of thousands of short-lived
+    objects, freed by reference counting, and the collections they trigger walk the whole heap of the
+    service (scene, bus, caches) for nothing. Measured on demo 1: 0.7 ms of an 18 ms solve."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _discard_standby(ref: weakref.ref) -> None:
@@ -252,7 +279,10 @@ def _discard_standby(ref: weakref.ref) -> None:
 def _discard(proc: subprocess.Popen) -> None:
     """Stop a search process we no longer need and reap it."""
     proc.kill()
-    proc.communicate()
+    if proc.stdin is not None and not proc.stdin.closed:
+        with contextlib.suppress(OSError):
+            proc.stdin.close()
+    proc.wait()
 
 
 def parse_plan_file(path: str | Path) -> SolveResult:

@@ -67,3 +67,23 @@ def test_the_domain_parsed_once_translates_every_problem_as_the_stock_translator
                 assert solver.translate(domain, problem)[0] == _stock_sas(domain, problem), scene.name
     finally:
         solver.close()
+
+
+def test_a_search_that_fails_says_why_and_the_next_solve_still_works():
+    """The search's output goes to a file, read only when it fails: a task it cannot read must raise with
+    the binary's own last lines, and a failed search must not leave the solver without a ready one."""
+    import pytest
+
+    from services.planner.solver import SolverError
+
+    scene = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json")
+    domain, problem = domain_pddl(scene), problem_pddl(scene)
+    solver = WarmSolver()
+    try:
+        with pytest.raises(SolverError, match=r"search failed with exit code \d+: .*\S"):
+            solver.search_sas("begin_version\n3\nend_version\nnot a task\n")
+        assert solver._standby is not None and solver._standby[0].poll() is None
+        solved = solver.solve(domain, problem)
+        assert solved.status == "solved" and solved.cost == 7
+    finally:
+        solver.close()
