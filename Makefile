@@ -18,6 +18,11 @@ WORKERS ?= auto
 PYTEST := $(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 STRESS_CPUS ?= $(shell nproc)
 
+# Bytecode is cached (in __pycache__, ignored by git) even where the environment says not to: without it
+# every test run re-compiles and re-rewrites the asserts of every test module in each xdist worker (6.6 s
+# of the 13 s collection here), and every service process of every episode compiles its modules again.
+unexport PYTHONDONTWRITEBYTECODE
+
 .PHONY: demo test test-fast test-integration test-stress setup lint bench clean
 
 $(BIN)/tamp: pyproject.toml

@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
-import trimesh
+
+if TYPE_CHECKING:
+    import trimesh
 
 from services.kernel.scene import CONTAINER_WALL_M, MeshShape, SceneObject
 
@@ -30,6 +33,10 @@ def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _load_mesh(path: str) -> trimesh.Trimesh:
+    # imported here, not at the top: trimesh pulls in scipy and was most of the motion service's start-up
+    # (1.1 of its 1.6 CPU-s), paid by every episode although only mesh-shaped objects need it
+    import trimesh
+
     mesh = trimesh.load(path, force="mesh")
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise ValueError(f"mesh file {path} holds no triangles")
@@ -39,6 +46,8 @@ def _load_mesh(path: str) -> trimesh.Trimesh:
 @functools.lru_cache(maxsize=64)
 def _mesh_pieces(path: str) -> tuple[np.ndarray, ...]:
     """The vertex indices of each connected piece of a mesh file (faces joined by shared edges)."""
+    import trimesh
+
     mesh = _load_mesh(path)
     labels = trimesh.graph.connected_component_labels(mesh.face_adjacency, node_count=len(mesh.faces))
     return tuple(np.unique(mesh.faces[labels == label]) for label in np.unique(labels))
