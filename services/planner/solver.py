@@ -26,6 +26,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import types
 import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -90,9 +91,11 @@ class WarmSolver:
         self._standby: tuple[subprocess.Popen, str] | None = None
         """A search process already started, waiting on stdin for the next task, and its folder."""
         atexit.register(_discard_standby, weakref.ref(self))
+        from fast_downward.translate import instantiate, normalize, options, pddl, pddl_parser
         from fast_downward.translate import main as translate_main  # the warm part
-        from fast_downward.translate import normalize, options, pddl, pddl_parser
         from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
+
+        from services.planner.warm_datalog import DatalogCache
 
         self._translate_main = translate_main
         self._normalize = normalize
@@ -103,6 +106,10 @@ class WarmSolver:
         self._pddl = pddl
         self._domain: tuple[str, bytes] | None = None
         """The last domain text and its parse, pickled (the translator changes the objects it is given)."""
+        self._instantiate = instantiate
+        self._datalog = DatalogCache()
+        self._datalog_shim = types.SimpleNamespace(translate=self._datalog_program)
+        """Stands in for the pddl_to_prolog module in instantiate during our translations (only)."""
         # The translator reads its options from a module global, which nothing in it writes: set once (argparse
         # on every call was a millisecond of each translation).
         options.set_options(["domain.pddl", "problem.pddl"])
@@ -112,7 +119,7 @@ class WarmSolver:
         with self._lock, _gc_paused():
             log = io.StringIO()
             try:
-                with contextlib.redirect_stdout(log):
+                with contextlib.redirect_stdout(log), self._cached_datalog():
                     task = self._parse_task(domain_text, problem_text)
                     self._normalize.normalize(task)
                     sas_task = self._translate_main.pddl_to_sas(task)
@@ -123,6 +130,24 @@ class WarmSolver:
             except SystemExit as exc:  # the translator exits on some input errors
                 raise SolverError(f"invalid PDDL: {log.getvalue().strip().splitlines()[-1:]} {exc}") from None
             return out.getvalue(), log.getvalue()
+
+    @contextlib.contextmanager
+    def _cached_datalog(self):  # noqa: ANN202 (a context manager)
+        """The translator's grounding with the domain's Datalog rules kept (services.planner.warm_datalog).
+
+        ``instantiate.explore`` calls ``pddl_to_prolog.translate``; for the length of one of our translations
+        (under our lock) that name is our cached version, and the stock module is put back after.
+        """
+        stock = self._instantiate.pddl_to_prolog
+        self._instantiate.pddl_to_prolog = self._datalog_shim
+        try:
+            yield
+        finally:
+            self._instantiate.pddl_to_prolog = stock
+
+    def _datalog_program(self, task):  # noqa: ANN001, ANN202 (the translator's Task and PrologProgram)
+        assert self._domain is not None
+        return self._datalog.translate(task, self._domain[0])
 
     def _parse_task(self, domain_text: str, problem_text: str):  # noqa: ANN202 (the translator's pddl.Task)
         """The translator's ``parse_task``, with the domain parsed once per domain text.

@@ -87,3 +87,45 @@ def test_a_search_that_fails_says_why_and_the_next_solve_still_works():
         assert solved.status == "solved" and solved.cost == 7
     finally:
         solver.close()
+
+
+_ODD_DOMAIN = """(define (domain odd)
+  (:requirements :strips :typing :negative-preconditions :conditional-effects)
+  (:types thing)
+  (:predicates (on ?x - thing) (off ?x - thing) (ready) (lit ?x - thing ?y - thing)
+    (same ?x - thing ?y - thing) (marked ?x - thing))
+  (:action start :parameters () :precondition (and) :effect (ready))
+  (:action free :parameters (?x - thing ?y) :precondition (and (ready) (on ?x))
+    :effect (and (lit ?x ?y) (when (off ?y) (on ?y)) (forall (?z - thing) (marked ?z))))
+  (:action twice :parameters (?x - thing) :precondition (and (lit ?x ?x) (marked ?x) (not (off ?x)))
+    :effect (same ?x ?x)))
+"""
+_ODD_DERIVED_DOMAIN = _ODD_DOMAIN.replace(":conditional-effects)", ":conditional-effects :derived-predicates)").replace(
+    "(marked ?x - thing))", "(marked ?x - thing) (both ?x - thing))\n"
+    "  (:derived (both ?x - thing) (and (on ?x) (lit ?x ?x)))")
+
+
+def _odd_problem(n: int, goal: str) -> str:
+    things = " ".join(f"t{i}" for i in range(n))
+    return (f"(define (problem odd{n}) (:domain odd) (:objects {things} - thing)\n"
+            f"  (:init (on t0) {' '.join(f'(off t{i})' for i in range(1, n))})\n  (:goal {goal}))")
+
+
+def test_the_kept_datalog_rules_give_the_stock_program_where_the_shipped_domains_do_not_go():
+    """The shipped domains never need what pddl_to_prolog adds for an effect variable no precondition binds
+    (the @object facts), for an action without condition (a fact instead of a rule) or for a variable twice
+    in one atom, nor do they have axioms (the stock path). A domain made to need all of these must still
+    translate to the stock SAS text, problem after problem, whatever the order."""
+    solver = WarmSolver()
+    problems = [_odd_problem(n, goal) for n in (2, 3) for goal in ("(same t1 t1)", "(and (lit t0 t1) (on t1))",
+                                                                  "(or (same t0 t0) (on t2))")]
+    try:
+        for domain in (_ODD_DOMAIN, _ODD_DERIVED_DOMAIN, _ODD_DOMAIN):
+            for problem in [*problems, problems[0]]:
+                if "t2" in problem and "odd2" in problem:
+                    continue  # t2 is not an object of the two-thing problem
+                if "both" in domain:
+                    problem = problem.replace("(same t1 t1)", "(both t1)")
+                assert solver.translate(domain, problem)[0] == _stock_sas(domain, problem), (domain[:40], problem)
+    finally:
+        solver.close()
