@@ -21,11 +21,13 @@ import io
 import os
 import pickle
 import re
+import select
 import shutil
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 import types
 import weakref
 from dataclasses import dataclass, field
@@ -37,7 +39,7 @@ from services.kernel.step import Step
 from services.planner.step_deadlines import decode_action
 
 SEARCH = "astar(lmcut(verbosity=silent), verbosity=silent)"
-"""Optimal search: A* with the admissible LM-cut heuristic. Silent: its progress log is not read (the plan is
+"""Optimal search: A* with the admissible LM-cut heuristic. Silent: its progress log is not needed (the plan is
 in the plan file, a failure's reason in the last lines it still prints), and writing it was a tenth of a
 search of demo 1."""
 
@@ -90,6 +92,8 @@ class WarmSolver:
         self._standby_lock = threading.Lock()
         self._standby: tuple[subprocess.Popen, str] | None = None
         """A search process already started, waiting on stdin for the next task, and its folder."""
+        self._retired: list[subprocess.Popen] = []
+        """Searches whose plan was taken before they exited, not reaped yet."""
         atexit.register(_discard_standby, weakref.ref(self))
         from fast_downward.translate import instantiate, normalize, options, pddl, pddl_parser
         from fast_downward.translate import main as translate_main  # the warm part
@@ -243,42 +247,98 @@ class WarmSolver:
                 shutil.rmtree(tmp, ignore_errors=True)  # the next solve starts one itself
 
     def close(self) -> None:
-        """Stop the standby search process (at exit this happens by itself)."""
+        """Stop the standby search process and reap the retired ones (at exit this happens by itself)."""
         with self._standby_lock:
             standby, self._standby = self._standby, None
+            retired, self._retired = self._retired, []
+        for proc in retired:
+            try:
+                proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                _discard(proc)
         if standby is not None:
             _discard(standby[0])
             shutil.rmtree(standby[1], ignore_errors=True)
 
     def _start_search(self, tmp: str) -> subprocess.Popen:
-        """A search process waiting on stdin; its output goes to a file in ``tmp``, read only if it fails
-        (reading it through pipes as it ended was a millisecond of every search)."""
-        with open(os.path.join(tmp, "search.log"), "wb") as out:
-            return subprocess.Popen(
-                [self._binary, "--search", self.search, "--internal-plan-file", os.path.join(tmp, "sas_plan")],
-                stdin=subprocess.PIPE, stdout=out, stderr=subprocess.STDOUT, cwd=tmp,
-            )
+        """A search process waiting on stdin, its log (stdout and stderr) on a pipe."""
+        return subprocess.Popen(
+            [self._binary, "--search", self.search, "--internal-plan-file", os.path.join(tmp, "sas_plan")],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tmp,
+        )
 
     def _finish_search(self, proc: subprocess.Popen, sas: str, tmp: str) -> SolveResult:
-        assert proc.stdin is not None
+        """Hand the task to the search and take its plan as soon as the plan file is complete.
+
+        The search logs "Plan cost: N" after it has written and closed the plan file; the file's last
+        line is "; cost = N". With both, the plan is what the process would leave at its exit, which
+        (freeing the search and printing statistics) was a quarter of a search of demo 1: the process
+        is left to end by itself and reaped later. Without them (no plan, a crash) we wait for the exit
+        code as before.
+        """
+        assert proc.stdin is not None and proc.stdout is not None
         try:
             proc.stdin.write(sas.encode())
             proc.stdin.close()
         except BrokenPipeError:
             pass  # it died before reading: its exit code and log say why
         self._prepare_standby()  # while this search runs on the other core
+        deadline = time.monotonic() + self.timeout_s
+        log = bytearray()
+        fd = proc.stdout.fileno()
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                _discard(proc)
+                return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
+            if not select.select([fd], [], [], remaining)[0]:
+                continue
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                break  # the log ended: the process is ending
+            start = max(0, len(log) - 64)  # the marker may straddle two reads
+            log += chunk
+            logged = PLAN_LOGGED.search(log, start)
+            if logged is not None:
+                plan = complete_plan_file(os.path.join(tmp, "sas_plan"), int(logged.group(1)))
+                if plan is not None:
+                    self._retire(proc)
+                    return plan
         try:
-            proc.wait(timeout=self.timeout_s)
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             _discard(proc)
             return SolveResult("infeasible", reason=f"search timed out after {self.timeout_s:g} s")
+        proc.stdout.close()
         if proc.returncode in SEARCH_UNSOLVABLE_CODES:
             return SolveResult("infeasible", reason="search exhausted: goal unreachable")
         if proc.returncode != 0:
-            log = Path(tmp, "search.log").read_text(errors="replace")
-            tail = log.strip().splitlines()[-3:]
+            tail = log.decode(errors="replace").strip().splitlines()[-3:]
             raise SolverError(f"search failed with exit code {proc.returncode}: {' | '.join(tail)}")
         return parse_plan_file(os.path.join(tmp, "sas_plan"))
+
+    def _retire(self, proc: subprocess.Popen) -> None:
+        """A search whose plan is taken: it ends by itself (its log's reader is gone); reap the ended ones."""
+        assert proc.stdout is not None
+        proc.stdout.close()
+        with self._standby_lock:
+            self._retired = [p for p in self._retired if p.poll() is None]
+            self._retired.append(proc)
+
+
+PLAN_LOGGED = re.compile(rb"\] Plan cost: (\d+)\n")
+"""The search's log line written after the plan file is closed."""
+
+
+def complete_plan_file(path: str, cost: int) -> SolveResult | None:
+    """The plan in ``path`` if the file is whole (its "; cost = N" line, with the logged N, is there)."""
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return None
+    if not re.search(rf"^; cost = {cost} \(", text, re.M):
+        return None
+    return parse_plan_file(path)
 
 
 @contextlib.contextmanager
@@ -304,9 +364,10 @@ def _discard_standby(ref: weakref.ref) -> None:
 def _discard(proc: subprocess.Popen) -> None:
     """Stop a search process we no longer need and reap it."""
     proc.kill()
-    if proc.stdin is not None and not proc.stdin.closed:
-        with contextlib.suppress(OSError):
-            proc.stdin.close()
+    for pipe in (proc.stdin, proc.stdout):
+        if pipe is not None and not pipe.closed:
+            with contextlib.suppress(OSError):
+                pipe.close()
     proc.wait()
 
 

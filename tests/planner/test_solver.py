@@ -129,3 +129,29 @@ def test_the_kept_datalog_rules_give_the_stock_program_where_the_shipped_domains
                 assert solver.translate(domain, problem)[0] == _stock_sas(domain, problem), (domain[:40], problem)
     finally:
         solver.close()
+
+
+def test_a_task_only_the_search_finds_unsolvable_ends_infeasible_and_no_search_process_is_left():
+    """Relaxed, both goals are reachable (the translator passes it on); each action deletes what the other
+    needs, so the search exhausts it. Solved plans are taken before their process ends: those processes
+    must still be reaped, none left running after close()."""
+    domain = """(define (domain fork) (:requirements :strips :typing) (:types obj loc)
+      (:predicates (p) (q) (r))
+      (:action grip :parameters (?o - obj ?l - loc) :precondition (p) :effect (and (q) (not (p))))
+      (:action ungrip :parameters (?o - obj ?l - loc) :precondition (p) :effect (and (r) (not (p)))))"""
+    objects = "(:objects ladle - obj loc1 - loc)"
+    problem = f"(define (problem fork1) (:domain fork) {objects} (:init (p)) (:goal (and (q) (r))))"
+    solvable = f"(define (problem fork2) (:domain fork) {objects} (:init (p)) (:goal (q)))"
+    solver = WarmSolver()
+    try:
+        result = solver.solve(domain, problem)
+        assert result.status == "infeasible" and result.reason == "search exhausted: goal unreachable", result
+        for _ in range(4):
+            solved = solver.solve(domain, solvable)
+            assert solved.status == "solved" and solved.cost == 1
+            assert [str(step) for step in solved.plan] == ["grip ladle loc1"]
+        retired = list(solver._retired)
+        assert retired, "a solved search is taken from its log, before the process ends"
+    finally:
+        solver.close()
+    assert all(p.returncode is not None for p in retired) and solver._retired == []
