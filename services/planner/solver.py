@@ -95,11 +95,12 @@ class WarmSolver:
         self._retired: list[subprocess.Popen] = []
         """Searches whose plan was taken before they exited, not reaped yet."""
         atexit.register(_discard_standby, weakref.ref(self))
-        from fast_downward.translate import instantiate, normalize, options, pddl, pddl_parser
+        from fast_downward.translate import fact_groups, instantiate, normalize, options, pddl, pddl_parser
         from fast_downward.translate import main as translate_main  # the warm part
         from fast_downward.translate.pddl_parser import lisp_parser, parsing_functions
 
         from services.planner.warm_datalog import DatalogCache
+        from services.planner.warm_invariants import InvariantCache
 
         self._translate_main = translate_main
         self._normalize = normalize
@@ -111,9 +112,13 @@ class WarmSolver:
         self._domain: tuple[str, bytes] | None = None
         """The last domain text and its parse, pickled (the translator changes the objects it is given)."""
         self._instantiate = instantiate
+        self._fact_groups = fact_groups
         self._datalog = DatalogCache()
         self._datalog_shim = types.SimpleNamespace(translate=self._datalog_program)
         """Stands in for the pddl_to_prolog module in instantiate during our translations (only)."""
+        self._invariants = InvariantCache()
+        self._invariants_shim = types.SimpleNamespace(get_groups=self._invariants.get_groups)
+        """Stands in for the invariant_finder module in fact_groups during our translations (only)."""
         # The translator reads its options from a module global, which nothing in it writes: set once (argparse
         # on every call was a millisecond of each translation).
         options.set_options(["domain.pddl", "problem.pddl"])
@@ -123,10 +128,11 @@ class WarmSolver:
         with self._lock, _gc_paused():
             log = io.StringIO()
             try:
-                with contextlib.redirect_stdout(log), self._cached_datalog():
+                with contextlib.redirect_stdout(log):
                     task = self._parse_task(domain_text, problem_text)
                     self._normalize.normalize(task)
-                    sas_task = self._translate_main.pddl_to_sas(task)
+                    with self._cached_datalog():
+                        sas_task = self._translate_main.pddl_to_sas(task)
                     out = io.StringIO()
                     sas_task.output(out)
             except self._parse_error as exc:
@@ -137,17 +143,22 @@ class WarmSolver:
 
     @contextlib.contextmanager
     def _cached_datalog(self):  # noqa: ANN202 (a context manager)
-        """The translator's grounding with the domain's Datalog rules kept (services.planner.warm_datalog).
+        """The translator with the domain's Datalog rules and invariants kept (services.planner.warm_datalog,
+        services.planner.warm_invariants).
 
-        ``instantiate.explore`` calls ``pddl_to_prolog.translate``; for the length of one of our translations
-        (under our lock) that name is our cached version, and the stock module is put back after.
+        ``instantiate.explore`` calls ``pddl_to_prolog.translate`` and ``fact_groups.compute_groups`` calls
+        ``invariant_finder.get_groups``; for the length of one of our translations (under our lock) those
+        names are our cached versions, and the stock modules are put back after.
         """
-        stock = self._instantiate.pddl_to_prolog
+        stock = self._instantiate.pddl_to_prolog, self._fact_groups.invariant_finder
+        assert self._domain is not None
+        self._invariants.domain_key = self._domain[0]
         self._instantiate.pddl_to_prolog = self._datalog_shim
+        self._fact_groups.invariant_finder = self._invariants_shim
         try:
             yield
         finally:
-            self._instantiate.pddl_to_prolog = stock
+            self._instantiate.pddl_to_prolog, self._fact_groups.invariant_finder = stock
 
     def _datalog_program(self, task):  # noqa: ANN001, ANN202 (the translator's Task and PrologProgram)
         assert self._domain is not None

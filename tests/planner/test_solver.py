@@ -155,3 +155,30 @@ def test_a_task_only_the_search_finds_unsolvable_ends_infeasible_and_no_search_p
     finally:
         solver.close()
     assert all(p.returncode is not None for p in retired) and solver._retired == []
+
+
+_ROADS = """(define (domain roads) (:requirements :strips :typing) (:types loc)
+  (:predicates (at ?l - loc) (road ?a - loc ?b - loc))
+  (:action drive :parameters (?from - loc ?to - loc) :precondition (and (at ?from) (road ?from ?to))
+    :effect (and (not (at ?from)) (at ?to))))"""
+
+
+def _roads_problem(roads: list[tuple[str, str]]) -> str:
+    return ("(define (problem r) (:domain roads) (:objects a b c - loc) (:init (at a) "
+            + " ".join(f"(road {x} {y})" for x, y in roads) + ") (:goal (at c)))")
+
+
+def test_invariants_are_kept_per_domain_and_per_parameter_pairs_never_equal():
+    """The invariant synthesis reads of a problem only which parameters of an action are never equal in a
+    reachable instance: with a road from b to b, drive's ?from and ?to can be equal, without it they cannot.
+    The two problems must not share kept invariants, and each must translate as the stock translator does,
+    again after the other."""
+    plain, loop = _roads_problem([("a", "b"), ("b", "c")]), _roads_problem([("a", "b"), ("b", "b"), ("b", "c")])
+    solver = WarmSolver()
+    try:
+        for problem in (plain, loop, plain, loop):
+            assert solver.translate(_ROADS, problem)[0] == _stock_sas(_ROADS, problem)
+        kept = [key[2] for key in solver._invariants._kept]
+        assert sorted(kept) == [((),), (((0, 1),),)], kept
+    finally:
+        solver.close()
