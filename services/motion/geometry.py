@@ -33,8 +33,8 @@ def apply(transform: np.ndarray, points: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=64)
 def _load_mesh(path: str) -> trimesh.Trimesh:
-    # imported here, not at the top: trimesh pulls in scipy and was most of the motion service's start-up
-    # (1.1 of its 1.6 CPU-s), paid by every episode although only mesh-shaped objects need it
+    # imported here, not at the top: importing trimesh was a third of the motion service's start-up (it went
+    # 1.6 -> 1.1 CPU-s without it), paid by every episode although only mesh-shaped objects need it
     import trimesh
 
     mesh = trimesh.load(path, force="mesh")
