@@ -349,7 +349,7 @@ def complete_plan_file(path: str, cost: int) -> SolveResult | None:
         return None
     if not re.search(rf"^; cost = {cost} \(", text, re.M):
         return None
-    return parse_plan_file(path)
+    return parse_plan_text(text)
 
 
 @contextlib.contextmanager
@@ -384,9 +384,14 @@ def _discard(proc: subprocess.Popen) -> None:
 
 def parse_plan_file(path: str | Path) -> SolveResult:
     """Read a Fast Downward plan file: "(action a b)" lines and "; cost = N (unit cost)"."""
+    return parse_plan_text(Path(path).read_text())
+
+
+def parse_plan_text(text: str) -> SolveResult:
+    """A plan file's text as a result (see :func:`parse_plan_file`)."""
     steps: list[Step] = []
     cost = 0
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         line = line.strip()
         if line.startswith("("):
             step = decode_action(line)

@@ -19,6 +19,7 @@ takes the stock path: its axiom names come from a counter and could differ betwe
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 
@@ -53,10 +54,7 @@ class DatalogCache:
             # pddl_to_prolog.translate normalises all rules, then splits them: the kept action rules
             # come first, so the goal's helper predicates are numbered after theirs
             remap = dict(zip(map(id, kept.actions), task.actions, strict=True))
-            if kept.needs_object:
-                prog.facts += [prolog.Fact(self._pddl.Atom("@object", [obj])) for obj in prog.objects]
-            goal_needs_object = _remove_free_effect_variables(prolog, prog.rules)
-            if goal_needs_object and not kept.needs_object:
+            if _bind_free_effect_variables(prolog, prog.rules) or kept.needs_object:
                 prog.facts += [prolog.Fact(self._pddl.Atom("@object", [obj])) for obj in prog.objects]
             prog.split_duplicate_arguments()
             for fact in kept.trivial_facts:
@@ -78,7 +76,7 @@ class DatalogCache:
         for proxy in self._normalize.all_conditions(task, axioms=False, goal=False):
             proxy.build_rules(rules)
         prog.rules = [prolog.Rule(conditions, effect) for conditions, effect in rules]
-        needs_object = _remove_free_effect_variables(prolog, prog.rules)
+        needs_object = _bind_free_effect_variables(prolog, prog.rules)
         prog.split_duplicate_arguments()
         trivial = [rule for rule in prog.rules if not rule.conditions]
         prog.rules = [rule for rule in prog.rules if rule.conditions]
@@ -100,16 +98,16 @@ class DatalogCache:
         return out
 
 
+@dataclass
 class _ActionRules:
     """The kept action part: the actions it names, its split rules, the facts of its rules without a
     condition, whether it needs the @object facts, and how many helper predicate names it took."""
 
-    def __init__(self, actions: list, rules: list, trivial_facts: list, needs_object: bool, names_used: int) -> None:
-        self.actions = actions
-        self.rules = rules
-        self.trivial_facts = trivial_facts
-        self.needs_object = needs_object
-        self.names_used = names_used
+    actions: list
+    rules: list
+    trivial_facts: list
+    needs_object: bool
+    names_used: int
 
 
 class _Counting:
@@ -127,15 +125,12 @@ class _Counting:
         return next(self._names)
 
 
-def _remove_free_effect_variables(prolog: Any, rules: list) -> bool:
-    """PrologProgram.remove_free_effect_variables on ``rules``, without adding the facts: whether it must."""
-    must_add = False
-    for rule in rules:
-        eff_vars = prolog.get_variables([rule.effect])
-        cond_vars = prolog.get_variables(rule.conditions)
-        if not eff_vars.issubset(cond_vars):
-            must_add = True
-            eff_vars -= cond_vars
-            for var in sorted(eff_vars):
-                rule.add_condition(prolog.pddl.Atom("@object", [var]))
-    return must_add
+def _bind_free_effect_variables(prolog: Any, rules: list) -> bool:
+    """The stock PrologProgram.remove_free_effect_variables on ``rules`` (it gives each effect variable no
+    condition binds an @object condition), run on a program of one stand-in object so that its @object
+    facts say whether the real program needs them; they are the caller's to add, for its own objects."""
+    probe = prolog.PrologProgram()
+    probe.rules = rules
+    probe.objects = {"probe"}
+    probe.remove_free_effect_variables()
+    return bool(probe.facts)
