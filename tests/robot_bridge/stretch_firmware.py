@@ -5,7 +5,8 @@ its COBBS framing and CRC, its RPC packing and unpacking, Stepper, Pimu, Wacc, B
 Arm, DynamixelXL430, StretchGripper and Robot all run unchanged on top of:
 
 - ``SerialPort``: stands in for ``aioserial.AioSerial`` (a USB serial device); it speaks the
-  transport's V0 and V1 frame protocols and hands each RPC to the board on that port;
+  transport's V0 and V1 frame protocols (framed by ``firmware_framing``, the boards' own COBS and
+  CRC) and hands each RPC to the board on that port;
 - ``StepperBoard`` / ``PimuBoard`` / ``WaccBoard``: firmware that answers stretch_body's RPCs
   (board info, status in protocol p1 layout, commands, triggers, motion limits) and moves
   the motor with a trapezoidal profile in simulated time;
@@ -18,7 +19,6 @@ at 0.12 m/s takes 17 s of simulated time and no wall time.
 
 from __future__ import annotations
 
-import array
 import math
 import struct
 import tempfile
@@ -26,8 +26,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import serial
-from stretch_body import cobbs_framing
 from stretch_body import transport as tp
+
+from tests.robot_bridge import firmware_framing as framing
 
 PULL_FIRST, PULL_MORE = tp.RPC_V1_PULL_FRAME_FIRST, tp.RPC_V1_PULL_FRAME_MORE
 PUSH_ONLY, PUSH_FIRST_MORE = tp.RPC_V1_PUSH_FRAME_FIRST_ONLY, tp.RPC_V1_PUSH_FRAME_FIRST_MORE
@@ -246,9 +247,7 @@ class SerialPort:
         while 0 in self._rx:
             end = self._rx.index(0)
             frame, self._rx[:] = self._rx[:end], self._rx[end + 1:]
-            ok, nr, decoded = cobbs_framing.CobbsFraming().decode_data(array.array("B", frame))
-            assert ok, "bad CRC from stretch_body's transport"
-            self._frame(bytes(decoded[:nr]))
+            self._frame(framing.unframe(bytes(frame)))  # raises on a bad CRC from stretch_body's transport
         return len(data)
 
     def _frame(self, frame: bytes) -> None:
@@ -284,7 +283,7 @@ class SerialPort:
             raise AssertionError(f"unexpected transport frame {kind}")
 
     def _send(self, payload: bytes) -> None:
-        self._out += bytes(cobbs_framing.CobbsFraming().encode_data(array.array("B", payload)))
+        self._out += framing.frame(payload)
 
 
 # -- dynamixel ------------------------------------------------------------------------------

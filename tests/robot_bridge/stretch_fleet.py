@@ -12,13 +12,17 @@ What is stubbed, and why each is below stretch_body's classes:
   the top and no class used here calls; they need system libraries or a camera, so they are
   empty modules when not installed;
 - the body lock file stretch_body keeps in /tmp moves into the fleet directory, so parallel
-  test runs on one machine do not take each other's robot.
+  test runs on one machine do not take each other's robot;
+- ``stretch_body.transport``'s ``time.sleep``: the transport waits 0.1 s before each RPC of a
+  device's shutdown for a real port's late bytes to land; on emulated ports that time passes in
+  the hardware's simulated time (``HardwareTime``), not the wall's (0.4 s per robot closed).
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import time
 import types
 from pathlib import Path
 
@@ -42,6 +46,20 @@ def use_fleet(root: Path) -> None:
     os.environ["HELLO_FLEET_ID"] = FLEET_ID
 
 
+class HardwareTime:
+    """``time`` as stretch_body's transport sees it: the clocks are the wall's, a sleep is the hardware's."""
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(time, name)
+
+    @staticmethod
+    def sleep(seconds: float) -> None:
+        from tests.robot_bridge.stretch_firmware import Hardware
+
+        if Hardware.current is not None:
+            Hardware.current.advance(seconds)
+
+
 def install(hardware: object) -> None:
     """Plug the emulated hardware in under stretch_body (idempotent; the latest hardware wins)."""
     import aioserial
@@ -61,7 +79,9 @@ def install(hardware: object) -> None:
     prh.PortHandler = fw.DxlPortHandler
     pch.PacketHandler = fw.DxlPacketHandler
     gsr.GroupSyncRead = fw.DxlGroupSyncRead
-    from stretch_body import hello_utils
+    from stretch_body import hello_utils, transport
+
+    transport.time = HardwareTime()  # type: ignore[assignment]
 
     lock = Path(os.environ["HELLO_FLEET_PATH"]) / "stretch_body_robot_pid.txt"
     hello_utils.BODY_FILE, hello_utils.BODY_FILELOCK = str(lock), f"{lock}.lock"
