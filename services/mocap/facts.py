@@ -6,6 +6,7 @@ Pure functions of poses and the scene, on top of :mod:`services.kernel.contents`
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
@@ -13,6 +14,7 @@ import numpy as np
 
 from services.kernel import messages as m
 from services.kernel.contents import inside_open_box, is_container, manipulation_point, tool_tip
+from services.kernel.pose import to_local
 from services.kernel.scene import Scene, SceneObject
 
 GripperFn = Callable[[m.BaseState, m.ArmState], np.ndarray]
@@ -153,3 +155,92 @@ class InsideMemo:
                 if inside:
                     out.add((tool.name, box.name))
         return out
+
+
+SLACK_SAFETY_M = 1e-6
+"""Taken off every slack: the distances and the rotation bound are computed in floats (sqrt(1 - d^2) loses
+about 1e-8 near a zero rotation), the guarantee is about real numbers."""
+
+
+@dataclass
+class FactSlack:
+    """How far the end effector and the held tool may move before any fact can change.
+
+    While the robot drives or moves its arm, the inputs of the facts that change at every 240 Hz
+    frame are the base, the arm and the held tool's pose, and they reach the facts only through
+    two kinds of point: the end effector (robot_at: within a tolerance of a manipulation point)
+    and the held tool's tips (inside: within a container's open box). A point that moved less
+    than its distance to every such boundary cannot have crossed one, so the facts of the last
+    computation stand without the geometry. ``static`` is everything else the facts read; any
+    change to it means computing again.
+    """
+
+    static: tuple
+    held_pose: m.Pose | None
+    """The held tool's pose (None: no tool held); its tips, and the effector when it is one, move with it."""
+    reach_m: float
+    """The farthest of the held tool's tips from its origin."""
+    effector: tuple[float, float, float] | None
+    """The gripper point, when the effector is the gripper (None: the held tool's tip, or no effector)."""
+    at_m: float
+    inside_m: float
+
+    def holds(self, static: tuple, held_pose: m.Pose | None, gripper: Callable[[], np.ndarray | None]) -> bool:
+        """Whether the facts computed at this slack are still the facts; ``gripper`` gives the gripper point
+        now (called only when the effector is the gripper)."""
+        if static != self.static:
+            return False
+        tool_moved = 0.0
+        if self.held_pose is not None and held_pose is not None:
+            tool_moved = rigid_motion_bound(self.held_pose, held_pose, self.reach_m)
+            if tool_moved >= self.inside_m:
+                return False
+        if self.effector is None:
+            return tool_moved < self.at_m  # the tip the effector is (or no effector: an infinite slack)
+        point = gripper()
+        return point is not None and math.dist(self.effector, point.tolist()) < self.at_m
+
+
+def rigid_motion_bound(before: m.Pose, after: m.Pose, reach_m: float) -> float:
+    """The most any point within ``reach_m`` of a body's origin moved between two of its poses: the origin's
+    displacement plus the chord 2 r sin(theta / 2) of the rotation theta between them (the relative
+    rotation's quaternion has the scalar part q0 . q1 = cos(theta / 2))."""
+    q0, q1 = before.orientation, after.orientation
+    dot = sum(a * b for a, b in zip(q0, q1, strict=True)) / math.sqrt(sum(a * a for a in q0) * sum(b * b for b in q1))
+    return math.dist(before.position, after.position) + 2.0 * reach_m * math.sqrt(max(0.0, 1.0 - dot * dot))
+
+
+def tool_reach(obj: SceneObject) -> float:
+    """The farthest tool tip of ``obj`` from its origin (its frame's tip offsets: grasp point plus EE)."""
+    return max((float(np.linalg.norm(np.asarray(a.manipulation.obj_pose, float) + np.asarray(a.manipulation.EE, float)))
+                for a in obj.affordances), default=0.0)
+
+
+def robot_at_slack(scene: Scene, poses: Mapping[str, m.Pose], effector: np.ndarray | None, held: str | None,
+                   tolerance_m: float, points: PointsFn = manipulation_points) -> float:
+    """How far the effector can move before a robot_at fact of :func:`robot_at_facts` can change:
+    the smallest gap between its distance to a manipulation point and the tolerance."""
+    if effector is None:
+        return math.inf
+    e = effector.tolist()
+    gaps = [abs(math.dist(point.tolist(), e) - tolerance_m)
+            for obj in scene.objects if obj.name != held and obj.name in poses
+            for point in points(obj, poses[obj.name])]
+    return min(gaps, default=math.inf) - SLACK_SAFETY_M
+
+
+def inside_slack(scene: Scene, poses: Mapping[str, m.Pose], tool: SceneObject, margin_m: float) -> float:
+    """How far each tip of ``tool`` (held) can move before an inside(tool, box) fact can change: the smallest
+    distance, along any of a box's axes, from a tip to a face of a container's open box (a rigid box's local
+    coordinates change by at most the distance the point moved)."""
+    tips = [tool_tip(poses[tool.name], a) for a in tool.affordances]
+    slack = math.inf
+    for box in scene.objects:
+        if box.name == tool.name or box.name not in poses or not is_container(box):
+            continue
+        p = box.properties
+        for tip in tips:
+            lx, ly, lz = to_local(poses[box.name], tip).tolist()
+            slack = min(slack, abs(p.length / 2 + margin_m - abs(lx)), abs(p.width / 2 + margin_m - abs(ly)),
+                        abs(lz + margin_m), abs(p.height + margin_m - lz))
+    return slack - SLACK_SAFETY_M

@@ -20,7 +20,7 @@ import numpy as np
 from services.kernel import contents as c
 from services.kernel import messages as m
 from services.kernel.pose import angle_between, scene_pose, yaw_of
-from services.kernel.scene import Scene
+from services.kernel.scene import Scene, SceneObject
 from services.kernel.stretch import gripper_position
 from services.mocap import facts as f
 from services.mocap.frames import ROBOT_BODY, ContentsObservation, Frame
@@ -104,6 +104,7 @@ class WorldStateEstimator:
         # Only tools (affordances) and containers take part in facts; the rest is clutter to them.
         self._fact_names = frozenset(o.name for o in scene.objects if o.affordances or c.is_container(o))
         self._facts_inputs: tuple | None = None
+        self._slack: f.FactSlack | None = None
         self._inside = f.InsideMemo(scene, self.t.inside_margin_m)
         self._points = f.PointsMemo()
         self.facts = self._compute_facts()
@@ -183,8 +184,14 @@ class WorldStateEstimator:
         they depend on changes (the robot idle, objects still, contents unchanged) they are the
         same: comparing these inputs is much cheaper than the geometry.
         """
-        return (tuple(live), [self.poses[n] for n in live if n in self._fact_names], self.robot.base,
-                self.robot.arm, self.robot.held, self.robot.held_loc,
+        return (self._static_inputs(live), self.robot.base, self.robot.arm,
+                self.poses.get(self.robot.held) if self.robot.held is not None else None)
+
+    def _static_inputs(self, live: list[str]) -> tuple:
+        """What the facts read except the base, the arm and the held object's pose (see FactSlack)."""
+        held = self.robot.held
+        return (tuple(live), [self.poses[n] for n in live if n in self._fact_names and n != held],
+                held, self.robot.held_loc,
                 {n: frozenset(v) for n, v in self.has.items() if v},
                 {n: frozenset(v) for n, v in self.observed_has.items()})
 
@@ -196,14 +203,38 @@ class WorldStateEstimator:
             return list(self.facts)
         self._facts_inputs = inputs
         poses = {n: self.poses[n] for n in live}
+        held = self.robot.held
+        tool = self.scene.object(held) if held is not None and held in poses else None
+        held_pose = poses[held] if tool is not None and tool.affordances else None
+        if self._slack is not None and self._slack.holds(
+                inputs[0], held_pose, lambda: f.end_effector(self.scene, poses, self.robot, self.gripper)):
+            # only the robot and what it holds moved, and not far enough to cross a fact's boundary
+            return list(self.facts)
         pairs = self._inside(poses)
         # derived contents are sticky: a ladle lifted out of the pot still carries the soup
         self.has = c.propagate_has(self.scene, self._current_has(), pairs, observed=self.observed_has)
         for name in self.observed_has:
             self.has[name] = set(self.observed_has[name])
         effector = f.end_effector(self.scene, poses, self.robot, self.gripper)
-        at = f.robot_at_facts(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m, self._points)
+        at = f.robot_at_facts(self.scene, poses, effector, held, self.t.at_tolerance_m, self._points)
+        self._slack = self._new_slack(inputs[0], poses, tool, held_pose, effector)
         return f.fact_strings(pairs, self.has, self.robot, at, live)
+
+    def _new_slack(self, static: tuple, poses: dict[str, m.Pose], tool: SceneObject | None,
+                   held_pose: m.Pose | None, effector: np.ndarray | None) -> f.FactSlack | None:
+        """The slack of facts just computed (None while a container is held: other tools' tips then move
+        relative to it, which a bound on the held body's own points does not cover)."""
+        if tool is not None and c.is_container(tool):
+            return None
+        on_tool = (held_pose is not None and effector is not None and self.robot.held_loc is not None
+                   and 1 <= self.robot.held_loc <= len(tool.affordances))  # type: ignore[union-attr]
+        return f.FactSlack(
+            static=static, held_pose=held_pose,
+            reach_m=f.tool_reach(tool) if held_pose is not None else 0.0,  # type: ignore[arg-type]
+            effector=None if on_tool or effector is None else tuple(effector.tolist()),
+            at_m=f.robot_at_slack(self.scene, poses, effector, self.robot.held, self.t.at_tolerance_m, self._points),
+            inside_m=(f.inside_slack(self.scene, poses, tool, self.t.inside_margin_m)  # type: ignore[arg-type]
+                      if held_pose is not None else math.inf))
 
     def _event(self, kind: str, obj: str, detail: str = "") -> m.WorldEvent:
         return m.WorldEvent(kind=kind, object=obj, detail=detail)
