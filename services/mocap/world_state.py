@@ -195,8 +195,8 @@ class WorldStateEstimator:
                 {n: frozenset(v) for n, v in self.has.items() if v},
                 {n: frozenset(v) for n, v in self.observed_has.items()})
 
-    def _compute_facts(self) -> list[str]:
-        live = self._live_names()
+    def _compute_facts(self, live: list[str] | None = None) -> list[str]:
+        live = self._live_names() if live is None else live
         inputs = self._inputs_of_facts(live)
         if inputs == self._facts_inputs:
             # Same inputs, same result; self.has already holds what the last computation made of them.
@@ -239,10 +239,10 @@ class WorldStateEstimator:
     def _event(self, kind: str, obj: str, detail: str = "") -> m.WorldEvent:
         return m.WorldEvent(kind=kind, object=obj, detail=detail)
 
-    def _tracking_events(self, now_ns: int) -> list[m.WorldEvent]:
+    def _tracking_events(self, now_ns: int, live: list[str]) -> list[m.WorldEvent]:
         events = []
         start = self._started_ns if self._started_ns is not None else now_ns
-        for name in self._live_names():
+        for name in live:
             seen = self.last_seen_ns.get(name, start)
             if name in self.lost and now_ns - seen <= self.t.lost_timeout_ns:
                 self.lost.discard(name)
@@ -253,10 +253,10 @@ class WorldStateEstimator:
                 events.append(self._event("lost", name, f"untracked for {(now_ns - seen) / 1e9:.3f} s"))
         return events
 
-    def _moved_events(self, now_ns: int) -> list[m.WorldEvent]:
+    def _moved_events(self, now_ns: int, live: list[str]) -> list[m.WorldEvent]:
         """One "moved" per object per moved_min_period_ns: a carried object is news, not a stream."""
         events = []
-        for name in self._live_names():
+        for name in live:
             pos = self.poses[name].position
             if name == self.robot.held or name in self.lost:
                 self._moved_ref[name] = pos  # the robot moves what it holds; that is no surprise
@@ -322,16 +322,16 @@ class WorldStateEstimator:
         newly_removed = sorted(self.removed - self._announced_removed)
         events += [self._event("removed", n, "no longer present") for n in newly_removed]
         self._announced_removed = set(self.removed)
-        events += self._tracking_events(now_ns)
-        events += self._moved_events(now_ns)
-        facts = self._compute_facts()
+        live = self._live_names()  # once per evaluation: only on_contents changes what is removed
+        events += self._tracking_events(now_ns, live)
+        events += self._moved_events(now_ns, live)
+        facts = self._compute_facts(live)
         old, new = set(self.facts), set(facts)
         events += [self._event("fact_removed", f.fact_object(x), x) for x in sorted(old - new)]
         events += [self._event("fact_added", f.fact_object(x), x) for x in sorted(new - old)]
         self.facts = facts
         events.sort(key=lambda e: (_EVENT_ORDER[e.kind], e.object, e.detail))
 
-        live = self._live_names()
         structure = self._structure(live)
         prev = self._published
         settled = self._settle_at_ns is not None and self._frame_ns is not None \
