@@ -74,6 +74,9 @@ class AuditResult:
     source: str = TRUTH
 
 
+_UNPLACED = object()
+
+
 def pose_matrix(pose: m.Pose) -> np.ndarray:
     """4x4 world transform of a bus pose (position, quaternion x, y, z, w)."""
     out = np.eye(4)
@@ -175,12 +178,22 @@ class ContactAudit:
         self.objects = {o.name: o for o in scene.objects}
         self.commands: dict[str, m.RobotCommand] = {}
         self.poses: dict[str, np.ndarray | None] = {o.name: scene_pose(o) for o in scene.objects}
+        self._matrices: dict[str, tuple[m.Pose, np.ndarray]] = {}
+        self._placed: dict[str, np.ndarray | None] = {}
         self.tracked: set[str] = set()
         self.samples = 0
         self._spans = _Spans()
         self._last_command = ""
         self._last_key: tuple | None = None
         self._last_found: list[Overlap] = []
+
+    def _matrix(self, name: str, pose: m.Pose) -> np.ndarray:
+        """pose_matrix, kept per body while its pose stays the same: most bodies stand still in most of
+        a log's samples, and scipy's Rotation per body per sample was most of an audit's time."""
+        kept = self._matrices.get(name)
+        if kept is None or kept[0] != pose:
+            kept = self._matrices[name] = (pose, pose_matrix(pose))
+        return kept[1]
 
     def add_stamp(self, stamp_ns: int, messages: Iterable[LoggedMessage]) -> list[ContactChange]:
         """The messages of one time stamp; the overlaps that began or ended with it."""
@@ -199,12 +212,12 @@ class ContactAudit:
             elif isinstance(msg, m.RobotState):
                 state = msg
             elif isinstance(msg, m.SimTruth):
-                self.poses = {b.name: pose_matrix(b.pose) if b.present else None
+                self.poses = {b.name: self._matrix(b.name, b.pose) if b.present else None
                               for b in msg.bodies if b.name in objects}
             elif isinstance(msg, m.WorldState):
                 # what mocap never reported (furniture without markers) stays where the scene put it;
                 # what it reported and then no longer does is gone (removed)
-                seen = {o.name: pose_matrix(o.pose) for o in msg.objects if o.name in objects}
+                seen = {o.name: self._matrix(o.name, o.pose) for o in msg.objects if o.name in objects}
                 self.tracked |= set(seen)
                 self.poses = {name: seen[name] if name in seen else None if name in self.tracked
                               else self.poses.get(name) for name in objects}
@@ -212,7 +225,9 @@ class ContactAudit:
             return []
         poses = self.poses
         for name, pose in poses.items():
-            self.contacts.set_pose(name, pose)
+            if self._placed.get(name, _UNPLACED) is not pose:  # the kept matrix of a body that stood still
+                self.contacts.set_pose(name, pose)
+                self._placed[name] = pose
         # like the simulator: a tick is judged under the command running, or while idle the last one
         running = self.commands.get(state.command_id or self._last_command)
         self._last_command = state.command_id or self._last_command
