@@ -34,7 +34,7 @@ COMMANDS: dict[str, str] = {
     "foxglove": "services.replay.command",
     "audit": "services.replay.command",
     "up": "services.launcher",
-    "router": "services.launcher",
+    "router": "services.bus.router_command",
     "bench": "services.bench",
     "corpus": "services.corpus.command",
     "secure-profile": "services.bus.secure_command",

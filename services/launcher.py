@@ -1,4 +1,4 @@
-"""`tamp router` and `tamp up`: run the whole system as separate OS processes.
+"""`tamp up`: run the whole system as separate OS processes.
 
 `tamp up SCENE` starts a Zenoh router (zenoh-python in router mode), then the
 recorder, mocap, motion, robot bridge and planner, each as its own process
@@ -29,13 +29,9 @@ from pathlib import Path
 
 from services.bus.config import (
     DEFAULT_ROUTER,
-    BusConfigError,
     BusOptions,
-    add_bus_arguments,
     build_config,
-    options_from_args,
 )
-from services.bus.router import router_config, run_router
 from services.bus.secure import SecureProfile, run_with_profile
 from services.bus.session import Bus
 from services.kernel import messages as m
@@ -413,24 +409,8 @@ def _restart(child: Child, log_dir: Path, count: int) -> None:
     print(f"tamp up: {child.name} died (code {code}); restarted (pid {child.proc.pid})", flush=True)
 
 
-def run_router_command(args: argparse.Namespace) -> int:
-    """`tamp router`: a Zenoh router in this process until SIGINT/SIGTERM."""
-    opts = options_from_args(args)
-    try:
-        conf = router_config(opts.listen, opts)
-    except BusConfigError as exc:
-        print(f"tamp router: {exc}", file=sys.stderr)
-        return 2
-    try:
-        run_router(conf)
-    except Exception as exc:  # zenoh refuses e.g. an address in use
-        print(f"tamp router: cannot start: {str(exc).split(' at /', 1)[0]}", file=sys.stderr)
-        return 1
-    return 0
-
-
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add `tamp up` and `tamp router`."""
+    """Add `tamp up` (`tamp router` is services.bus.router_command)."""
     up = sub.add_parser("up", help="run a scene's task end to end with every service as its own process")
     up.add_argument("scene", help="scene file (JSON)")
     up.add_argument("--log", help="MCAP output (default logs/<UTC time>-<scene name>.mcap)")
@@ -459,8 +439,4 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="secure profile folder: reused if it holds one, else made there and kept "
                          "(implies --secure)")
     up.set_defaults(func=run_episode)
-
-    router = sub.add_parser("router", help="run a Zenoh router (zenoh-python, router mode)")
-    add_bus_arguments(router, default_mode="router")
-    router.set_defaults(func=run_router_command)
 

@@ -75,8 +75,11 @@ def hull_cache_dir() -> Path:
     return (Path(xdg) if xdg else Path.home() / ".cache") / "tamp" / "stretch_hulls"
 
 
+@functools.lru_cache(maxsize=1)
 def _versions() -> str:
-    """The versions of what computes a hull (a new trimesh or numpy may compute it differently)."""
+    """The versions of what computes a hull (a new trimesh or numpy may compute it differently); read once
+    per process: each read parses a package's METADATA, and 21 links x 3 packages were most of a model's
+    start."""
     from importlib.metadata import PackageNotFoundError, version
 
     out = []
