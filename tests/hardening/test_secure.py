@@ -191,7 +191,7 @@ def test_tamp_up_secure_reaches_the_goal(tmp_path: Path) -> None:
     assert "goal holds" in episode.out
     # Every service's output got through the ACL to the recorder (a key missing from WRITE_KEYS
     # would be dropped silently by the router and show up here).
-    topics = set(episode.by_topic)
+    topics = episode.topics
     expected = {"tamp/scene", "tamp/task", "tamp/plan", "tamp/episode/status", "tamp/motion/request",
                 "tamp/motion/reply", "tamp/robot/command", "tamp/robot/state", "tamp/robot/feedback",
                 "tamp/sim/clock", "tamp/mocap/frame", "tamp/world/state", "tamp/viz/transforms"}

@@ -36,17 +36,32 @@ longest (14 steps), takes about 5 minutes on 2 cores loaded by other jobs; demo 
 
 @dataclass
 class Episode:
-    """A finished `tamp up` run: exit code, printed lines, and its decoded log."""
+    """A finished `tamp up` run: exit code, printed lines, and its log by topic.
+
+    A topic's messages are decoded when a test first asks for them (``of``): a log is mostly mocap frames
+    and sim samples that few tests read, and decoding all of them was a second of CPU per episode.
+    """
 
     code: int
     out: str
     log: Path
-    by_topic: dict[str, list[Any]] = field(default_factory=lambda: defaultdict(list))
+    raw: dict[str, list[tuple[str, bytes]]] = field(default_factory=lambda: defaultdict(list))
+    """topic -> (message encoding, payload) of every message, in log order."""
     stamps: dict[str, list[int]] = field(default_factory=lambda: defaultdict(list))
     keys: set[tuple[str, str, int]] = field(default_factory=set)
+    _decoded: dict[str, list[Any]] = field(default_factory=dict)
 
     def of(self, topic: m.Topic) -> list[Any]:
-        return self.by_topic.get(topic.key, [])
+        """The topic's messages, typed (protobuf ones as bytes)."""
+        if topic.key not in self._decoded:
+            self._decoded[topic.key] = [m.decode(data, topic.type) if encoding == "json" else data
+                                        for encoding, data in self.raw.get(topic.key, [])]
+        return self._decoded[topic.key]
+
+    @property
+    def topics(self) -> set[str]:
+        """Every topic the log holds a message on."""
+        return set(self.raw)
 
     def metadata(self) -> dict[str, dict[str, str]]:
         with open(self.log, "rb") as f:
@@ -106,14 +121,12 @@ def stop_launcher(proc: subprocess.Popen) -> str:
 
 
 def read_episode(code: int, out: str, log: Path) -> Episode:
-    """An Episode with its log decoded by topic (JSON messages typed, protobuf ones as bytes)."""
+    """An Episode with its log read by topic (decoded when a test asks, see Episode.of)."""
     episode = Episode(code, out, log)
     if log.exists():
         for msg in read_messages(log):
             episode.keys.add((msg.topic, msg.sender, msg.seq))
-            topic = m.topic_for_key(msg.topic)
-            decoded = m.decode(msg.data, topic.type) if topic and msg.message_encoding == "json" else msg.data
-            episode.by_topic[msg.topic].append(decoded)
+            episode.raw[msg.topic].append((msg.message_encoding, msg.data))
             episode.stamps[msg.topic].append(msg.publish_time_ns)
     return episode
 
