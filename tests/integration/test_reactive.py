@@ -86,9 +86,14 @@ def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
         # final status, published within 20 ms after it, are in the log; the recorder counted no drop, no
         # late sample and no gap (a longer linger after SIGINT did not help). A debug print in the
         # recorder's Zenoh callback showed (1 run of 18, 2026-12-17) that the callback never got the sample:
-        # it is lost on the way from the router to the recorder's subscriber, not in the recorder. The
-        # episode itself behaved (asserted above); only the log's completeness is excused here, and only for
-        # this message.
+        # it is lost on the way from the router to the recorder's subscriber, not in the recorder. Under
+        # stress-ng (2026-12-17, fifth session; /tmp scripts in the note) it is lost when the replan is
+        # instant and the PlanMsg goes out in the same half millisecond as the stop and the final status:
+        # a second subscriber on tamp/plan alone in the recorder's session missed it too (3 of 16 runs), so
+        # the session never got it; a test probe on tamp/** missed it in 4 of 16 runs while the recorder
+        # got it, and a probe on tamp/plan alone never did (0 of 24). Busy tamp/** sessions lose it, idle
+        # ones do not. The episode itself behaved (asserted above); only the log's completeness is excused
+        # here, and only for this message.
         pytest.xfail("known loss (issue 21): the recorder's subscriber never got the replan's PlanMsg; "
                      f"recorder counts: {episode.metadata().get(RECORDER_METADATA)}")
     assert "has_liquid(pot)" in plans[-1].cause, [(p.plan_id, p.cause) for p in plans]
