@@ -15,7 +15,7 @@ import numpy as np
 from services.kernel import messages as m
 from services.kernel.contents import inside_open_box, is_container, manipulation_point, tool_tip
 from services.kernel.pose import to_local
-from services.kernel.scene import Scene, SceneObject
+from services.kernel.scene import Affordance, Scene, SceneObject
 
 GripperFn = Callable[[m.BaseState, m.ArmState], np.ndarray]
 
@@ -30,13 +30,21 @@ class RobotView:
     held_loc: int | None = None
 
 
-def end_effector(scene: Scene, poses: Mapping[str, m.Pose], robot: RobotView,
-                 gripper: GripperFn | None) -> np.ndarray | None:
-    """The robot's effective end effector: the held tool's tip, else the gripper point (None if unknown)."""
+def held_tip(scene: Scene, poses: Mapping[str, m.Pose], robot: RobotView) -> Affordance | None:
+    """The affordance whose tool tip is the end effector: the held tool's at held_loc (None: the gripper is)."""
     if robot.held is not None and robot.held in poses and robot.held_loc is not None:
         affordances = scene.object(robot.held).affordances
         if 1 <= robot.held_loc <= len(affordances):
-            return tool_tip(poses[robot.held], affordances[robot.held_loc - 1])
+            return affordances[robot.held_loc - 1]
+    return None
+
+
+def end_effector(scene: Scene, poses: Mapping[str, m.Pose], robot: RobotView,
+                 gripper: GripperFn | None) -> np.ndarray | None:
+    """The robot's effective end effector: the held tool's tip, else the gripper point (None if unknown)."""
+    tip = held_tip(scene, poses, robot)
+    if tip is not None:
+        return tool_tip(poses[robot.held], tip)  # type: ignore[index]
     if gripper is None:
         return None
     return np.asarray(gripper(robot.base, robot.arm), float)

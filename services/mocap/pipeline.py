@@ -76,6 +76,13 @@ class MocapPipeline:
             if self.estimator is not None:
                 self._publish(self.estimator.on_frame(good))
 
+    def on_sim_output(self, frames: list[Frame], contents: ContentsObservation | None) -> None:
+        """What SimMocap.push made of one truth sample: its frames in order, then its contents."""
+        for frame in frames:
+            self.on_frame(frame)
+        if contents is not None:
+            self.on_contents(contents)
+
     def on_contents(self, obs: ContentsObservation) -> None:
         """A contents observation from the source (sim)."""
         with self._lock:

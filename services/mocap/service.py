@@ -55,10 +55,7 @@ def run_sim(pipeline: MocapPipeline, bus: Bus, config: MocapConfig, stop: thread
     def on_truth(truth: m.SimTruth) -> None:
         with lock:  # SimMocap keeps the previous sample; samples must be pushed one at a time
             frames, contents = sim.push(truth)
-        for frame in frames:
-            pipeline.on_frame(frame)
-        if contents is not None:
-            pipeline.on_contents(contents)
+        pipeline.on_sim_output(frames, contents)
 
     bus.subscribe(m.SIM_TRUTH, on_truth)
 

@@ -226,8 +226,7 @@ class WorldStateEstimator:
         relative to it, which a bound on the held body's own points does not cover)."""
         if tool is not None and c.is_container(tool):
             return None
-        on_tool = (held_pose is not None and effector is not None and self.robot.held_loc is not None
-                   and 1 <= self.robot.held_loc <= len(tool.affordances))  # type: ignore[union-attr]
+        on_tool = f.held_tip(self.scene, poses, self.robot) is not None
         return f.FactSlack(
             static=static, held_pose=held_pose,
             reach_m=f.tool_reach(tool) if held_pose is not None else 0.0,  # type: ignore[arg-type]

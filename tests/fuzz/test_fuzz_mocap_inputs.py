@@ -70,10 +70,7 @@ def test_mocap_handlers_take_any_decodable_input(messages):
             if kind == "truth":
                 frames, contents = sim.push(msg)
                 assert len(frames) <= 240 * 2  # a gap is filled only up to max_gap_s, never without bound
-                for frame in frames:
-                    pipeline.on_frame(frame)
-                if contents is not None:
-                    pipeline.on_contents(contents)
+                pipeline.on_sim_output(frames, contents)
             else:
                 pipeline.on_robot_state(msg)
     # whatever went out went through the FakeBus's wire round trip; published poses are finite

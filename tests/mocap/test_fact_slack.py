@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from services.kernel import messages as m
 from services.kernel.contents import manipulation_point
-from services.kernel.pose import quat_from_yaw, scene_pose, transform_point
+from services.kernel.pose import quat_from_rpy, quat_from_yaw, scene_pose, transform_point
 from services.kernel.stretch import gripper_position
 from services.mocap import facts as f
 from services.mocap.frames import Frame
@@ -34,13 +34,8 @@ def _twins(scene):
 
 
 def _quat(yaw: float, tilt: float) -> tuple[float, float, float, float]:
-    """A yaw, then a tilt about x (so the rotation bound sees rotations off the vertical axis too)."""
-    qz = quat_from_yaw(yaw)
-    qx = (math.sin(tilt / 2), 0.0, 0.0, math.cos(tilt / 2))
-    x1, y1, z1, w1 = qz
-    x2, y2, z2, w2 = qx
-    return (w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2, w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2, w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2)
+    """A tilt about x, then a yaw (so the rotation bound sees rotations off the vertical axis too)."""
+    return quat_from_rpy(tilt, 0.0, yaw)
 
 
 def _walk(rng: random.Random, waypoints: list, steps: int, step_m: float):

@@ -52,11 +52,7 @@ def main(log: str) -> None:
     sim = SimMocap(drops=pipeline.drops)
     for key, msg in inputs:
         if key == m.SIM_TRUTH.key:
-            frames, contents = sim.push(msg)
-            for frame in frames:
-                pipeline.on_frame(frame)
-            if contents is not None:
-                pipeline.on_contents(contents)
+            pipeline.on_sim_output(*sim.push(msg))
         else:
             pipeline.on_robot_state(msg)
     elapsed = time.perf_counter() - started
