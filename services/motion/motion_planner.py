@@ -43,6 +43,11 @@ def check_start(snap: Snapshot) -> None:
         (lo_z, hi_z), (lo_d, hi_d) = limits["lift_m"], limits["extension_m"]
         raise StepInfeasible("start", f"the arm at lift {lift_m:.3f} m, extension {extension_m:.3f} m is outside "
                              f"its ranges (lift {lo_z}..{hi_z} m, extension {lo_d}..{hi_d} m)")
+    gripper_m = snap.world.arm.gripper_m
+    widest_m = max(st.GRIPPER_MAX_M, snap.derived.scene.robot.gripper_max_aperture_m)
+    if not st.GRIPPER_MIN_M - START_TOLERANCE_M <= gripper_m <= widest_m + START_TOLERANCE_M:
+        raise StepInfeasible("start", f"the gripper at {gripper_m:.3f} m is outside its range "
+                             f"({st.GRIPPER_MIN_M}..{widest_m} m)")
     if snap.held is not None and snap.held in snap.derived.geoms:
         geom = snap.derived.geoms[snap.held]
         p = geom.obj.properties

@@ -61,7 +61,6 @@ def derive_world(world: MotionWorld) -> DerivedWorld:
         scene = checked_scene(world.scene, source="world.scene", task=False)
     except SceneError as exc:
         raise WorldError(str(exc)) from None
-    _check_finite(world)
     poses = {o.name: o.pose for o in world.objects}
     geoms: dict[str, ObjectGeometry] = {}
     for obj in sorted(scene.objects, key=lambda o: o.name):
@@ -104,7 +103,12 @@ def _check_finite(world: MotionWorld) -> None:
 
 
 def cached_world(world: MotionWorld) -> DerivedWorld:
-    """The derived world for a snapshot, from the cache when the same snapshot was seen before."""
+    """The derived world for a snapshot, from the cache when the same snapshot was seen before.
+
+    The robot's and the arm's numbers are checked on every call: they are not part of the key, so a cached
+    world must not let a request with a NaN or infinite heading through (the fuzz test found one).
+    """
+    _check_finite(world)
     key = world_key(world)
     with _lock:
         hit = _cache.get(key)
