@@ -308,12 +308,19 @@ def load_checkpoint(args: argparse.Namespace, scene: Scene | None) -> checkpoint
 
 
 def report_preflight(backend: RobotBackend) -> int:
-    """``--check``: print the started robot's report (the preflight), release it; 0 when ready, 1 when not."""
+    """``--check``: print the started robot's report (the preflight), release it; 0 when ready, 1 when not.
+
+    The robot is released before the report is printed: stretch_body's collision manager runs in a
+    child process that, stopped while it is still loading its URDF, prints "Unable to load URDF ...".
+    Released first (the child joined), whatever it printed comes before the report, whose last line
+    stays the verdict a script reads.
+    """
     try:
-        print(backend.report())
-        return 1 if backend.not_ready else 0
+        report, code = backend.report(), 1 if backend.not_ready else 0
     finally:
         backend.close()
+    print(report)
+    return code
 
 
 def run_bridge(args: argparse.Namespace) -> int:

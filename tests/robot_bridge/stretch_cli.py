@@ -2,11 +2,16 @@
 
 The hardware's state comes from STRETCH_EMULATION (e.g. ``homed=0,runstop=1,voltage_v=10.1``), so a
 test can run ``tamp bridge --backend stretch --check`` as a user would, on a robot that is not there.
+
+STRETCH_COLLISION_SAYS=TEXT makes stretch_body's collision-manager child print TEXT when it is stopped, as
+it prints "Unable to load URDF ..." when stopped in the middle of loading its meshes (trimesh swallows the
+SystemExit of its SIGTERM handler and the load then fails): a timing that otherwise shows about once a suite.
 """
 
 from __future__ import annotations
 
 import os
+import signal
 import sys
 
 from services.cli import main
@@ -23,6 +28,24 @@ def hardware_from_env(text: str) -> Hardware:
                     voltage_v=knobs.get("voltage_v", 12.4))
 
 
+def collision_child_says(text: str) -> None:
+    """Wrap the SIGTERM handler stretch_body's collision child installs so that it prints ``text`` first."""
+    real = signal.signal
+
+    def installing(sig: int, handler: object) -> object:
+        if sig == signal.SIGTERM and callable(handler) and \
+                getattr(handler, "__module__", "") == "stretch_body.robot_collision":
+            def saying(*args: object) -> None:
+                print(text)
+                handler(*args)
+            return real(sig, saying)
+        return real(sig, handler)  # type: ignore[arg-type]
+
+    signal.signal = installing  # type: ignore[assignment]
+
+
 if __name__ == "__main__":
+    if os.environ.get("STRETCH_COLLISION_SAYS"):
+        collision_child_says(os.environ["STRETCH_COLLISION_SAYS"])
     install(hardware_from_env(os.environ.get("STRETCH_EMULATION", "")))
     sys.exit(main(sys.argv[1:]))

@@ -271,8 +271,8 @@ def test_the_speed_profile_comes_from_the_scene_and_command_caps_only_lower_it()
 # -- the command line ---------------------------------------------------------------------------
 
 
-def tamp_on_emulated_stretch(*args: str, emulation: str = "") -> subprocess.CompletedProcess:
-    env = dict(os.environ, STRETCH_EMULATION=emulation)
+def tamp_on_emulated_stretch(*args: str, emulation: str = "", **env_extra: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, STRETCH_EMULATION=emulation, **env_extra)
     return subprocess.run([sys.executable, "-m", "tests.robot_bridge.stretch_cli", *args], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=120)
 
@@ -292,6 +292,20 @@ def test_tamp_bridge_check_reports_the_robot_and_exits_0_or_1(emulation, code, s
     assert lines[-1] == ("ready" if code == 0 else "not ready")
     assert "stretch_body" in lines[0] and "0.7" in lines[0]
     assert "Traceback" not in proc.stdout + proc.stderr
+
+
+@pytest.mark.integration
+def test_the_verdict_stays_the_last_line_when_stretch_bodys_collision_child_prints_as_it_is_stopped():
+    """The child loads the URDF's meshes for about 2 s; stopped in the middle, it can print "Unable to load
+    URDF ..." (seen once in a full suite, after the verdict). The robot is released before the report."""
+    says = "Unable to load URDF: (the collision child, stopped)"
+    proc = tamp_on_emulated_stretch("bridge", "--backend", "stretch", "--check", emulation="homed=0",
+                                    STRETCH_COLLISION_SAYS=says)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    lines = proc.stdout.splitlines()
+    assert says in lines, "the child was stopped while it ran, so it spoke"
+    assert lines.index(says) < lines.index(next(x for x in lines if x.startswith("stretch_body")))
+    assert lines[-1] == "not ready"
 
 
 @pytest.mark.integration
