@@ -2,17 +2,22 @@
 
 `make test` (CI) runs every test with every example. `make test-fast`, the edit-test loop, runs the unit and
 property tests (not the integration tier) with TAMP_TEST_TIER=fast: each property test draws a fifth of its
-examples (at least 3), so the tier stays under a minute on two cores; the full count runs before a merge.
+examples (at least 3), and a test that repeats one check over many scenes checks a spread of them
+(:func:`spread`), so the tier stays under a minute on two cores; the full count runs before a merge.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
+from typing import TypeVar
 
 import pytest
 
 FAST = os.environ.get("TAMP_TEST_TIER") == "fast"
 """True under `make test-fast`."""
+
+T = TypeVar("T")
 
 FAST_DEFAULT_EXAMPLES = 20
 """max_examples of a property test that sets none, under `make test-fast` (Hypothesis's default is 100)."""
@@ -25,3 +30,17 @@ SHIPPED = pytest.mark.xdist_group("shipped")
 def examples(n: int) -> int:
     """``n``, or under `make test-fast` a fifth of it (at least 3): a property test's max_examples."""
     return max(3, n // 5) if FAST else n
+
+
+def spread(items: Sequence[T], n: int) -> list[T]:
+    """All of ``items``, or under `make test-fast` ``n`` of them spread evenly from the first to the last.
+
+    For a test that repeats one check over many scenes: the edit-test loop checks a few unlike ones (the
+    list's own order spreads them: sorted names, seeds), `make test` all of them.
+    """
+    if not FAST or len(items) <= n:
+        return list(items)
+    if n <= 1:
+        return [items[0]]
+    step = (len(items) - 1) / (n - 1)
+    return [items[round(i * step)] for i in range(n)]

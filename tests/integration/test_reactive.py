@@ -14,7 +14,6 @@ from __future__ import annotations
 import pytest
 
 from services.kernel import messages as m
-from services.recorder.episode_writer import RECORDER_METADATA
 from tests.integration.episode import plan_causes, run_up
 
 pytestmark = pytest.mark.integration
@@ -78,24 +77,11 @@ def test_pot_spilled_before_the_scoop_ends_infeasible(tmp_path) -> None:
     assert "planning: world changed: fact_removed pot has_liquid(pot)" in episode.out, episode.out
     assert any(c.kind == "stop" for c in episode.of(m.ROBOT_COMMAND)), "robot left stopped"
     assert "infeasible" in episode.out
+    # The replan's PlanMsg (6.5 kB) goes out within half a millisecond of the stop and the final status. Under
+    # load it was missing from the log in about 1 run in 5 (issue 21): zenoh's shared-memory transport had put
+    # it in a chunk the sender's watchdog reclaimed before the busy recorder mapped it, and the recorder's zenoh
+    # dropped it with only a debug line. The bus turns shared memory off (services/bus/config.py).
     plans = episode.of(m.PLAN)
-    if "has_liquid(pot)" not in plans[-1].cause and [p.plan_id for p in plans] == [0]:
-        # A known loss, open in issue 21, not found yet: about 1 run in 10 to 20 under load the log lacks
-        # the replan's PlanMsg, although the planner published it (a debug print after the put showed it), a
-        # probe subscribed to tamp/** on the same router received it, and the planner's stop command and
-        # final status, published within 20 ms after it, are in the log; the recorder counted no drop, no
-        # late sample and no gap (a longer linger after SIGINT did not help). A debug print in the
-        # recorder's Zenoh callback showed (1 run of 18, 2026-12-17) that the callback never got the sample:
-        # it is lost on the way from the router to the recorder's subscriber, not in the recorder. Under
-        # stress-ng (2026-12-17, fifth session; /tmp scripts in the note) it is lost when the replan is
-        # instant and the PlanMsg goes out in the same half millisecond as the stop and the final status:
-        # a second subscriber on tamp/plan alone in the recorder's session missed it too (3 of 16 runs), so
-        # the session never got it; a test probe on tamp/** missed it in 4 of 16 runs while the recorder
-        # got it, and a probe on tamp/plan alone never did (0 of 24). Busy tamp/** sessions lose it, idle
-        # ones do not. The episode itself behaved (asserted above); only the log's completeness is excused
-        # here, and only for this message.
-        pytest.xfail("known loss (issue 21): the recorder's subscriber never got the replan's PlanMsg; "
-                     f"recorder counts: {episode.metadata().get(RECORDER_METADATA)}")
     assert "has_liquid(pot)" in plans[-1].cause, [(p.plan_id, p.cause) for p in plans]
 
 

@@ -15,6 +15,7 @@ from services.planner.solver import solve
 from services.planner.symbolic_planner import plan_from_state
 from services.planner.symbolic_state import SymbolicState, goal_holds, initial_state
 from tests.paper import DEMO1_PLAN, texts
+from tests.tiers import spread
 
 ALL = [
     "soup_demo1",
@@ -27,7 +28,7 @@ ALL = [
 ]
 
 
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("name", spread(ALL, 4))
 def test_pddl_parsed_by_independent_parser(scene, tmp_path, name) -> None:
     s = scene(name)
     (tmp_path / "d.pddl").write_text(domain_pddl(s))

@@ -21,6 +21,7 @@ from services.corpus.generator import corpus_scene
 from services.kernel.scene_loader import scene_from_dict
 from services.motion.motion_planner import plan_motion
 from services.planner.feasibility import motion_check, plan_feasible
+from tests.tiers import spread
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted(p.stem for p in (ROOT / "scenes").glob("*.json"))
@@ -62,7 +63,7 @@ def _same(data: dict[str, Any], seed: int) -> None:
     assert (a.status, a.cost) == (b.status, b.cost), (a.reason, b.reason)
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", spread(SHIPPED, 5))
 def test_shipped_scenes_plan_alike_renamed_and_reordered(name: str) -> None:
     _same(json.loads((ROOT / "scenes" / f"{name}.json").read_text()), seed=len(name))
 

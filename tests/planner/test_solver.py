@@ -7,6 +7,7 @@ from pathlib import Path
 from services.kernel.scene_loader import load_scene
 from services.planner.pddl import domain_pddl, problem_pddl
 from services.planner.solver import WarmSolver
+from tests.tiers import spread
 
 
 def test_the_warm_solver_keeps_a_search_process_ready_and_replaces_a_dead_one():
@@ -58,7 +59,7 @@ def test_the_domain_parsed_once_translates_every_problem_as_the_stock_translator
     scenes += [scene_from_dict(corpus_scene(seed), source=f"corpus {seed}") for seed in range(6)]
     solver = WarmSolver()
     try:
-        for scene in scenes:
+        for scene in spread(scenes, 6):
             domain = domain_pddl(scene)
             tools = sorted(o.name for o in scene.objects if o.affordances)
             problems = [problem_pddl(scene), problem_pddl(scene, prune=True),
