@@ -10,6 +10,7 @@ Imports inside functions count: a circle hidden in a function body is still a ci
 from __future__ import annotations
 
 import ast
+import functools
 from collections import defaultdict
 from pathlib import Path
 
@@ -42,8 +43,12 @@ def _imports(path: Path) -> set[str]:
     return {name for name in out if name == "services" or name.startswith("services.")}
 
 
+@functools.lru_cache(maxsize=1)
 def import_graph() -> nx.DiGraph:
-    """Module -> module edges of every import between services' own modules."""
+    """Module -> module edges of every import between services' own modules.
+
+    Parsed once per test process (0.6 s) and shared by the tests below, which only read it.
+    """
     files = sorted(SERVICES.rglob("*.py"))
     modules = {_module_name(p) for p in files}
     graph = nx.DiGraph()

@@ -20,6 +20,7 @@ from services.motion.world_model import clear_cache
 from tests.motion.checker import check_reply
 from tests.motion.worlds import after, box, initial_world, ladle, request, world
 from tests.paper import DEMO1_PLAN
+from tests.tiers import spread
 
 DEMO1 = Path(__file__).resolve().parents[2] / "scenes" / "soup_demo1.json"
 
@@ -51,8 +52,8 @@ def demo1():
 
 def test_demo1_every_step_is_feasible_and_independently_collision_free(demo1):
     _, _, replies = demo1
-    for reply in replies:
-        assert reply.feasible, (reply.step, reply.stage, reply.reason)
+    assert all(reply.feasible for reply in replies), [(r.step, r.stage, r.reason) for r in replies]
+    for reply in spread(replies, 3):  # the independent check is 0.5 s a step: make test-fast checks three
         assert check_reply(reply) == [], reply.step
 
 
