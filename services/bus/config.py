@@ -61,19 +61,20 @@ def options_from_args(args: argparse.Namespace) -> BusOptions:
                       config_file=args.config_file, cfg=list(args.cfg))
 
 
-SHARED_MEMORY = """Zenoh's shared memory is off on every session the bus opens (clients and router).
+SHARED_MEMORY_OFF = ("transport/shared_memory/enabled", "false")
+"""Zenoh's shared memory is off on every session the bus opens (clients and router).
 
 Zenoh 1.x moves each payload of 3072 bytes or more between processes of one host through shared memory,
-and a receiver that maps such a chunk later than its sender's watchdog allows (about 100-200 ms; a
-Python service on a loaded machine) drops the message, logging it only at debug level
-(eclipse-zenoh/zenoh#2628). Plans, motion requests and replies and episode statuses are that large:
-the recorder lost a PlanMsg that way (issue 21). Our messages are a few kB, which shared memory does
-not make faster. ``--cfg transport/shared_memory/enabled:true`` turns it back on.
+and a receiver that maps such a chunk after its sender's watchdog reclaimed it (a Python service on a
+loaded machine) drops the message, logging it only at debug level (eclipse-zenoh/zenoh#2628). Plans,
+motion requests and replies and episode statuses are that large: the recorder lost a PlanMsg that way
+(issue 21). Our messages are a few kB, which shared memory does not make faster.
+``--cfg transport/shared_memory/enabled:true`` turns it back on.
 """
 
 
 def build_config(opts: BusOptions) -> zenoh.Config:
-    """A zenoh.Config from the options, applying file < flags < --cfg (shared memory off: SHARED_MEMORY)."""
+    """A zenoh.Config from the options, applying file < flags < --cfg (shared memory off: SHARED_MEMORY_OFF)."""
     if opts.config_file:
         path = Path(opts.config_file)
         if not path.is_file():
@@ -88,7 +89,7 @@ def build_config(opts: BusOptions) -> zenoh.Config:
             conf.insert_json5("scouting/multicast/enabled", "false")
     try:
         conf.insert_json5("mode", json.dumps(opts.mode))
-        conf.insert_json5("transport/shared_memory/enabled", "false")  # see SHARED_MEMORY
+        conf.insert_json5(*SHARED_MEMORY_OFF)
         connect = opts.connect
         if not connect and opts.mode == "client" and not opts.config_file:
             connect = [DEFAULT_ROUTER]
