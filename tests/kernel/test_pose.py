@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from services.kernel import messages as m
 from services.kernel import pose as p
+from tests.tiers import examples
 
 component = st.floats(-1.0, 1.0, allow_nan=False)
 quats = st.tuples(component, component, component, component).filter(lambda q: sum(x * x for x in q) > 1e-6)
@@ -34,7 +35,7 @@ def scipy_canonical(rotation: Rotation) -> tuple[float, ...]:
     return tuple(float(v) for v in rotation.as_quat(canonical=True))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(quats, points)
 def test_transform_point_and_to_local_are_scipys(q, point):
     pose = m.Pose(position=(0.3, -1.2, 0.6), orientation=q)
@@ -44,7 +45,7 @@ def test_transform_point_and_to_local_are_scipys(q, point):
     assert same(p.to_local(pose, point), rotation.inv().apply(offset))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(quats)
 def test_matrix_yaw_of_and_canonical_form_are_scipys(q):
     rotation = Rotation.from_quat(q)
@@ -54,7 +55,7 @@ def test_matrix_yaw_of_and_canonical_form_are_scipys(q):
     assert same(p._canonical(p._unit(q)), scipy_canonical(rotation))
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(angles)
 def test_yaw_quaternion_and_matrix_are_scipys(yaw):
     rotation = Rotation.from_euler("z", yaw)
@@ -62,7 +63,7 @@ def test_yaw_quaternion_and_matrix_are_scipys(yaw):
     assert same(p.yaw_matrix(yaw), rotation.as_matrix())
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(quats, quats, st.floats(0.0, 1.0), st.sampled_from([None, 1e-2, 1e-6, 1e-9]))
 def test_slerp_and_angle_between_are_scipys(q1, q2, alpha, nearby):
     if nearby is not None:  # close orientations: the small-angle branches of the rotation vector
@@ -73,7 +74,7 @@ def test_slerp_and_angle_between_are_scipys(q1, q2, alpha, nearby):
     assert same(p.angle_between(q1, q2), angle)
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=examples(400), deadline=None)
 @given(quats, angles)
 def test_frame_pose_is_scipys_for_rotation_products(q, yaw):
     R = Rotation.from_quat(q).as_matrix() @ Rotation.from_euler("z", yaw).as_matrix()
@@ -98,7 +99,7 @@ special_angles = st.one_of(angles, st.sampled_from([0.0, -0.0, math.pi / 2, -mat
                            st.floats(-1e-3, 1e-3, allow_nan=False))
 
 
-@settings(max_examples=1000, deadline=None)
+@settings(max_examples=examples(1000), deadline=None)
 @given(special_angles, special_angles, special_angles)
 def test_roll_pitch_yaw_quaternion_and_matrix_are_scipys(roll, pitch, yaw):
     rotation = Rotation.from_euler("xyz", (roll, pitch, yaw))
