@@ -92,9 +92,17 @@ def test_trajectory_succeeds_and_state_comes_every_tick(bridge):
                                          trajectory=m.Trajectory(arm=[(0.5, 0.2)])))
     assert wait_for(lambda: "succeeded" in probe.statuses("lift"), 30.0), probe.feedback
     assert probe.statuses("lift") == ["accepted", "succeeded"]
+
+    def at_rest_at_the_target() -> bool:
+        with probe.lock:
+            last = probe.states[-1]
+        return not last.moving and last.arm.lift_m == pytest.approx(0.5) and last.arm.extension_m == pytest.approx(0.2)
+
+    # the state of the tick that ended the command precedes its feedback on the wire, but each subscriber's
+    # callbacks run on a thread of their own, so the feedback can be heard first (seen once in a full suite)
+    assert wait_for(at_rest_at_the_target, 10.0), probe.states[-1]
     with probe.lock:
         states = list(probe.states)
-    assert states[-1].arm.lift_m == pytest.approx(0.5) and states[-1].arm.extension_m == pytest.approx(0.2)
     # 50 Hz of simulated time: consecutive states are one 20 ms tick apart, none missing
     recent = states[-40:]
     stamps = [s.header.stamp_ns for s in recent]
