@@ -3,9 +3,10 @@
 The hardware's state comes from STRETCH_EMULATION (e.g. ``homed=0,runstop=1,voltage_v=10.1``), so a
 test can run ``tamp bridge --backend stretch --check`` as a user would, on a robot that is not there.
 
-STRETCH_COLLISION_SAYS=TEXT makes stretch_body's collision-manager child print TEXT when it is stopped, as
-it prints "Unable to load URDF ..." when stopped in the middle of loading its meshes (trimesh swallows the
-SystemExit of its SIGTERM handler and the load then fails): a timing that otherwise shows about once a suite.
+STRETCH_COLLISION_SAYS=TEXT makes stretch_body's collision-manager child print TEXT when it is stopped. The
+real child printed "Unable to load URDF ..." once in a full suite, after the check's verdict: stopped in the
+middle of loading its meshes (about 2 s), its SIGTERM handler raises SystemExit there, and trimesh and
+pycollada catch BaseException in places, so the load can end in the ValueError that message reports.
 """
 
 from __future__ import annotations
