@@ -72,10 +72,9 @@ def plans(log: Path) -> list[m.PlanMsg]:
 ROUTER_FLAKE = pytest.mark.xfail(strict=False, reason=(
     "known intermittent bug, seen once in the full suite under load (2026-12-16): after the router is killed "
     "and restarted, the motion service never answered again - the log has the planner's check request resent "
-    "every 5 s for 60 s and no reply - although the recorder heard every request; alone it passes. The "
-    "requests are 3.8 kB, above zenoh's shared-memory threshold, and the shared-memory transport lost large "
-    "messages to busy receivers (the spilled pot's PlanMsg, issue 21); it is off since 2026-12-17. Not seen "
-    "since, but not proven to be the cause: the mark stays until a stress run shows it cannot fail"))
+    "every 5 s for 60 s and no reply - although the recorder heard every request; alone it passes. Seen "
+    "again under make test-stress on 2026-12-17 with zenoh's shared memory off, so that is not its cause "
+    "(it was the cause of the spilled pot's lost PlanMsg, issue 21)"))
 
 
 @pytest.mark.parametrize("service", ["motion", "planner", "mocap", pytest.param("router", marks=ROUTER_FLAKE),
