@@ -3,7 +3,7 @@
 `make test` (CI) runs every test with every example. `make test-fast`, the edit-test loop, runs the unit and
 property tests (not the integration tier) with TAMP_TEST_TIER=fast: each property test draws a fifth of its
 examples (at least 3), and a test that repeats one check over many scenes checks a spread of them
-(:func:`spread`), so the tier stays under a minute on two cores; the full count runs before a merge.
+(:func:`spread`), to keep the tier near a minute on two cores; the full count runs before a merge.
 """
 
 from __future__ import annotations
