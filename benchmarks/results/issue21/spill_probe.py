@@ -13,7 +13,7 @@ ROOT = os.environ.get("ROOT", str(Path(__file__).resolve().parents[3]))
 sys.path.insert(0, ROOT)
 
 from services.bus.config import BusOptions, build_config  # noqa: E402
-from services.bus.session import Bus  # noqa: E402
+from services.bus.session import Bus, parse_attachment  # noqa: E402
 from services.kernel import messages as m  # noqa: E402
 from services.recorder.logfile import read_messages  # noqa: E402
 from tests.integration.episode import up_argv  # noqa: E402
@@ -23,8 +23,9 @@ from tests.netutil import free_port  # noqa: E402
 def _plan_seqs(heard: list[str]):
     """A raw-sample callback that notes the sequence number of every PlanMsg."""
     def on_sample(sample) -> None:
-        if str(sample.key_expr) == m.PLAN.key and sample.attachment is not None:
-            heard.append(sample.attachment.to_bytes().decode().split("\x1f")[1])
+        label = parse_attachment(sample.attachment.to_bytes() if sample.attachment is not None else None)
+        if str(sample.key_expr) == m.PLAN.key and label is not None:
+            heard.append(str(label[1]))
     return on_sample
 
 
