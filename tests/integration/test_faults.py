@@ -72,9 +72,10 @@ def plans(log: Path) -> list[m.PlanMsg]:
 ROUTER_FLAKE = pytest.mark.xfail(strict=False, reason=(
     "known intermittent bug, seen once in the full suite under load (2026-12-16): after the router is killed "
     "and restarted, the motion service never answered again - the log has the planner's check request resent "
-    "every 5 s for 60 s and no reply - although the recorder heard every request; alone it passes. Seen "
-    "again under make test-stress on 2026-12-17 with zenoh's shared memory off, so that is not its cause "
-    "(it was the cause of the spilled pot's lost PlanMsg, issue 21)"))
+    "every 5 s for 60 s and no reply - although the recorder heard every request; alone it passes. To be "
+    "found: whether motion's subscriber or its reply publisher is not re-declared on the new router. It "
+    "failed again in a make test-stress run on 2026-12-17 (pytest -q kept no details) with zenoh's shared "
+    "memory off, so shared memory (the cause of the spilled pot's lost PlanMsg, issue 21) is not its cause"))
 
 
 @pytest.mark.parametrize("service", ["motion", "planner", "mocap", pytest.param("router", marks=ROUTER_FLAKE),
