@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import zenoh
 
+from services.bus.joined import declare_joined
 from services.kernel import messages as m
 
 FETCH_TIMEOUT_S = 2.0
@@ -55,7 +56,7 @@ class LatestSamples:
             self._samples[key] = LatestSample(key, payload, attachment, encoding)
             if key in self._queryables:
                 return
-        queryable = self._session.declare_queryable(key, lambda query: self._answer(key, query))
+        queryable = declare_joined(lambda: self._session.declare_queryable(key, lambda query: self._answer(key, query)))
         with self._lock:
             self._queryables[key] = queryable
 

@@ -19,6 +19,7 @@ import msgspec
 import zenoh
 
 from services.bus.clock import Clock, WallClock
+from services.bus.joined import declare_joined
 from services.bus.latest import LatestSamples
 from services.kernel import messages as m
 
@@ -198,13 +199,23 @@ class Bus:
                 self.drops.count(skey)
                 log.exception("handler for %s failed", skey)
 
-        self._subscribers.append(self.session.declare_subscriber(key_expr, on_sample))
+        self._subscribers.append(declare_joined(lambda: self.session.declare_subscriber(key_expr, on_sample)))
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
         """Raw samples (the recorder and test probes use this)."""
-        self._subscribers.append(self.session.declare_subscriber(key_expr, callback))
+        self._subscribers.append(declare_joined(lambda: self.session.declare_subscriber(key_expr, callback)))
 
     # -- health -------------------------------------------------------------
+
+    def watch_health(self, callback: Callable[[str, bool], None], *, history: bool = False) -> None:
+        """Call ``callback(service, alive)`` as services' health tokens appear and vanish (``history``:
+        also for the tokens already there). Undeclared with the bus's other subscribers."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr).rsplit("/", 1)[-1], sample.kind == zenoh.SampleKind.PUT)
+
+        self._subscribers.append(declare_joined(lambda: self.session.liveliness().declare_subscriber(
+            f"{m.HEALTH_PREFIX}/*", on_token, history=history)))
 
     def declare_health(self) -> None:
         """Declare the liveliness token tamp/health/<service>."""

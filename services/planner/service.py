@@ -13,8 +13,6 @@ import argparse
 import threading
 from typing import Any
 
-import zenoh
-
 from services.bus.config import add_bus_arguments
 from services.bus.service import run_service
 from services.kernel import messages as m
@@ -29,7 +27,6 @@ def run_planner(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     planner = Planner()  # warm: translator imported, search binary located, before any request
     outcome: dict[str, Any] = {}
-    holder: dict[str, Any] = {}  # keeps the liveliness subscriber declared
 
     def setup(bus: Any, stop: threading.Event) -> None:
         executive = Executive(bus, scene, mode=args.feasibility, seed=args.seed, planner=planner,
@@ -41,12 +38,7 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
         bus.subscribe(m.SIM_COLLISION, executive.inputs.on_collision)
 
-        def on_health(sample: zenoh.Sample) -> None:
-            service = str(sample.key_expr).rsplit("/", 1)[-1]
-            executive.inputs.on_liveliness(service, sample.kind == zenoh.SampleKind.PUT)
-
-        holder["health_watch"] = bus.session.liveliness().declare_subscriber(
-            f"{m.HEALTH_PREFIX}/*", on_health, history=True)
+        bus.watch_health(executive.inputs.on_liveliness, history=True)
 
         def episode() -> None:
             executive.status("waiting", reason="waiting for " + ", ".join(sorted(REQUIRED_SERVICES)))

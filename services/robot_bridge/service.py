@@ -352,12 +352,11 @@ def run_bridge(args: argparse.Namespace) -> int:
         if not backend.simulated:  # a simulator is the truth mocap sees: nothing to learn from it
             bus.subscribe(m.WORLD_STATE, backend.observe)
 
-        def on_liveliness(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                service.on_service_lost(str(sample.key_expr).rsplit("/", 1)[-1])
+        def on_liveliness(name: str, alive: bool) -> None:
+            if not alive:
+                service.on_service_lost(name)
 
-        holder["watchdog"] = bus.session.liveliness().declare_subscriber(
-            f"{m.HEALTH_PREFIX}/*", on_liveliness)
+        bus.watch_health(on_liveliness)
         thread = threading.Thread(target=service.run, args=(stop, args.rate), name="bridge-loop", daemon=True)
         holder["thread"] = thread
         thread.start()
