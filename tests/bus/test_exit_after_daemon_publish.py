@@ -33,7 +33,7 @@ CHILD = textwrap.dedent("""
 
     def slow(*_):  # a callback still running as the process stops
         answering.set()
-        time.sleep(0.5)
+        time.sleep(0.3)
 
 
     if sys.argv[2] == "queryable":  # the executive's first status declares the key's queryable
@@ -55,7 +55,7 @@ CHILD = textwrap.dedent("""
 
     class SlowTeardown:  # collected while the interpreter finalises, after the answer's sleep ends
         def __del__(self, sleep=time.sleep):
-            sleep(1.0)
+            sleep(0.8)
 
 
     cycle = SlowTeardown()
