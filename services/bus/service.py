@@ -36,11 +36,14 @@ def open_bus(service: str, args: argparse.Namespace, *, clock: Clock | None = No
 
 
 def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, threading.Event], None], *,
-                clock: Clock | None = None, follow_sim_clock: bool = True, linger_s: float = 0.0) -> int:
+                clock: Clock | None = None, follow_sim_clock: bool = True, linger_s: float = 0.0,
+                before_close: Callable[[], None] | None = None) -> int:
     """Open the bus, call ``setup(bus, stop)``, declare health and block until SIGINT/SIGTERM or ``stop``.
 
     linger_s: keep the subscriptions open this long after the stop (the recorder uses it to
     catch messages still in flight when everything is stopped at once).
+    before_close: called once stopped, with the bus still open (the planner ends its episode there, so
+    its last status and the robot's stop go out).
     Returns the process exit code: 0 on a clean stop, 2 on bad bus flags or a bus it cannot open
     (no router at the endpoint, credentials or certificate refused).
     """
@@ -65,6 +68,8 @@ def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, th
             if total != last_total:
                 bus.publish_drops()
                 last_total = total
+        if before_close is not None:
+            before_close()
         if linger_s > 0:
             time.sleep(linger_s)
     finally:

@@ -229,14 +229,19 @@ class Bus:
                 names.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
         return names
 
-    def wait_for_services(self, services: set[str], timeout_s: float) -> set[str]:
-        """Wait until every named service is alive; returns those still missing."""
+    def wait_for_services(self, services: set[str], timeout_s: float,
+                          stop: threading.Event | None = None) -> set[str]:
+        """Wait until every named service is alive (or ``stop`` is set); returns those still missing."""
         deadline = time.monotonic() + timeout_s
         missing = set(services)
-        while missing and time.monotonic() < deadline:
-            missing -= self.alive_services(timeout_s=0.5)
+        stop = stop or threading.Event()
+        while missing and time.monotonic() < deadline and not stop.is_set():
+            try:
+                missing -= self.alive_services(timeout_s=0.5)
+            except zenoh.ZError:  # the session closed under us: the service is stopping
+                break
             if missing:
-                time.sleep(0.05)
+                stop.wait(0.05)
         return missing
 
     def close(self) -> None:

@@ -83,6 +83,10 @@ class EpisodeEnd:
     reason: str
 
 
+STOPPED = EpisodeEnd("failed", "planner stopped")
+"""How an episode ends when the planner is told to stop (SIGINT/SIGTERM) in the middle of it."""
+
+
 @dataclass(frozen=True)
 class Replan:
     """The current plan no longer holds; cause says why."""
@@ -196,6 +200,8 @@ class Executive:
 
     def _episode(self) -> EpisodeEnd:
         first = self.inputs.wait_world(self.t.world_s)
+        if self.stop.is_set():
+            return STOPPED
         if first is None:
             return EpisodeEnd("failed", f"no world state from mocap within {self.t.world_s:.0f} s")
         self._met(self._symbolic(first))
@@ -204,6 +210,8 @@ class Executive:
                                             constraints=m.to_builtins(self.scene.task.constraints)))
         cause = "initial"
         for _ in range(MAX_REPLANS + 1):
+            if self.stop.is_set():
+                return STOPPED
             ending = self._plan_and_execute(cause)
             if isinstance(ending, EpisodeEnd):
                 return ending
@@ -269,6 +277,8 @@ class Executive:
         self.watch.plan = list(result.plan)
         self._durations = [r.duration_s for r in result.motions]
         for index, step in enumerate(self.plan):
+            if self.stop.is_set():
+                return STOPPED
             ending = self._execute(index, step, scene)
             if ending is not None:
                 return ending
@@ -364,7 +374,7 @@ class Executive:
         waited = 0.0
         while waited < self.t.step_s:
             if self.stop.is_set():
-                return EpisodeEnd("failed", "planner stopped")
+                return STOPPED
             now_losses = self.inputs.loss_counts()
             for service in WATCHED_SERVICES:
                 if now_losses[service] != losses[service]:

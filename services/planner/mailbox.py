@@ -41,6 +41,16 @@ class Mailbox:
         self._repeated: tuple[str, str] | None = None
         self.collisions = 0
         """Collisions the simulator reported (tamp/sim/collision); the episode status carries the count."""
+        self.closed = False
+        """The planner is stopping: every wait returns at once, so the executive ends and can be joined."""
+
+    def close(self) -> None:
+        """Wake every wait for good (the planner is stopping; see services.planner.service)."""
+        self.closed = True
+        for cond in (self._alive_cond, self._world_cond, self._replies_cond):
+            with cond:
+                cond.notify_all()
+        self.feedback.put(None)
 
     # -- liveliness ---------------------------------------------------------------------
 
@@ -54,7 +64,8 @@ class Mailbox:
 
     def wait_alive(self, service: str, timeout_s: float) -> bool:
         with self._alive_cond:
-            return self._alive_cond.wait_for(lambda: self.alive.get(service, False), timeout_s)
+            return self._alive_cond.wait_for(lambda: self.closed or self.alive.get(service, False),
+                                             timeout_s) and self.alive.get(service, False)
 
     def loss_counts(self) -> dict[str, int]:
         """How often each watched service went away: a command in flight is lost with the bridge."""
@@ -77,9 +88,13 @@ class Mailbox:
 
     def wait_world(self, timeout_s: float,
                    predicate: Callable[[m.WorldState], bool] = lambda w: True) -> m.WorldState | None:
-        """The latest world state once ``predicate`` holds for it (None on timeout)."""
+        """The latest world state once ``predicate`` holds for it (None on timeout, or once closed)."""
+
+        def ready() -> bool:
+            return self.world is not None and predicate(self.world)
+
         with self._world_cond:
-            ok = self._world_cond.wait_for(lambda: self.world is not None and predicate(self.world), timeout_s)
+            ok = self._world_cond.wait_for(lambda: self.closed or ready(), timeout_s) and ready()
             return self.world if ok else None
 
     def next_event(self) -> m.WorldEvent | None:
@@ -116,9 +131,9 @@ class Mailbox:
                 self.feedback.put(last)
 
     def next_feedback(self, timeout_s: float) -> m.RobotFeedback | None:
-        """The next feedback, or None when the world changed or ``timeout_s`` passed quietly."""
+        """The next feedback, or None when the world changed or ``timeout_s`` passed quietly (at once if closed)."""
         try:
-            return self.feedback.get(timeout=timeout_s)
+            return self.feedback.get(timeout=0.0 if self.closed else timeout_s)
         except queue.Empty:
             return None
 
@@ -129,5 +144,5 @@ class Mailbox:
 
     def wait_reply(self, request_id: str, timeout_s: float) -> m.MotionReply | None:
         with self._replies_cond:
-            ok = self._replies_cond.wait_for(lambda: request_id in self._replies, timeout_s)
-            return self._replies.pop(request_id) if ok else None
+            self._replies_cond.wait_for(lambda: self.closed or request_id in self._replies, timeout_s)
+            return self._replies.pop(request_id, None)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import threading
+from collections.abc import Callable
 from typing import Any
 
 from services.bus.config import add_bus_arguments
@@ -21,12 +22,17 @@ from services.planner.executive import REQUIRED_SERVICES, Executive, Timeouts
 from services.planner.feasibility import DEFAULT_MODE, MODES
 from services.planner.symbolic_planner import Planner
 
+EXECUTIVE_JOIN_S = 5.0
+"""How long a stopping planner waits for its executive to end (its waits return at once; a plan search
+under way finishes first)."""
+
 
 def run_planner(args: argparse.Namespace) -> int:
     """The `tamp planner` command; returns the exit code."""
     scene = load_scene(args.scene)
     planner = Planner()  # warm: translator imported, search binary located, before any request
     outcome: dict[str, Any] = {}
+    ending: list[Callable[[], object]] = []
 
     def setup(bus: Any, stop: threading.Event) -> None:
         executive = Executive(bus, scene, mode=args.feasibility, seed=args.seed, planner=planner,
@@ -37,12 +43,15 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
         bus.subscribe(m.SIM_COLLISION, executive.inputs.on_collision)
-
         bus.watch_health(executive.inputs.on_liveliness, history=True)
 
         def episode() -> None:
             executive.status("waiting", reason="waiting for " + ", ".join(sorted(REQUIRED_SERVICES)))
-            missing = bus.wait_for_services(set(REQUIRED_SERVICES), args.wait)
+            missing = bus.wait_for_services(set(REQUIRED_SERVICES), args.wait, stop=stop)
+            if stop.is_set():
+                outcome["state"] = "failed"
+                bus.log("info", "episode failed: planner stopped before the episode began")
+                return
             if missing:
                 executive.status("failed", reason=f"services not up: {', '.join(sorted(missing))}")
                 outcome["state"] = "failed"
@@ -53,9 +62,18 @@ def run_planner(args: argparse.Namespace) -> int:
             if args.exit_when_done:
                 stop.set()
 
-        threading.Thread(target=episode, name="executive", daemon=True).start()
+        thread = threading.Thread(target=episode, name="executive", daemon=True)
+        ending.append(lambda: (executive.inputs.close(), thread.join(EXECUTIVE_JOIN_S)))
+        thread.start()
 
-    code = run_service("planner", args, setup)
+    def end_the_episode() -> None:
+        """Stopped: the executive's waits return, it stops the robot and says why, with the bus still open.
+        Joined, it is not left inside a Zenoh call as the interpreter finalises, where CPython's
+        pthread_exit of it in PyO3's frames would abort the process (services/bus/joined.py)."""
+        for end in ending:
+            end()
+
+    code = run_service("planner", args, setup, before_close=end_the_episode)
     if code == 0 and args.exit_when_done:
         return 0 if outcome.get("state") == "succeeded" else 1
     return code
