@@ -250,10 +250,12 @@ class NatNetEmulator:
         with self._lock:
             self.requests[message_id] = self.requests.get(message_id, 0) + 1
         if message_id == proto.NAT_CONNECT:
-            with self._lock:
-                self.clients.add(addr)
+            # The server info goes first, as Motive's does: a client streamed to before it knows the server's
+            # NatNet version cannot parse the frame (the `natnet` package's client then raises TypeError).
             self._reply(proto.server_info(self.version, self.options.data_port, self.options.multicast,
                                           self.options.multicast_group), addr)
+            with self._lock:
+                self.clients.add(addr)
         elif message_id == proto.NAT_KEEPALIVE:
             with self._lock:
                 self.clients.add(addr)

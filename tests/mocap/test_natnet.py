@@ -265,3 +265,15 @@ def test_y_up_stream_is_published_z_up():
     assert math.degrees(math.atan2(r[1, 0], r[0, 0])) == pytest.approx(30.0, abs=1e-4)
     with pytest.raises(ValueError, match="up axis 'x'"):
         NatNetDecoder(up_axis="x")
+
+
+def test_a_connecting_client_gets_the_server_info_before_it_is_streamed_to():
+    """Under stress-ng a frame once reached the `natnet` client between the emulator adding it to the stream
+    and replying to its connect: the client, not yet knowing the server's version, raised TypeError on it."""
+    server = NatNetEmulator(script_from_struct(SCRIPT), EmulatorOptions(command_port=0))
+    addr = ("127.0.0.1", 40000)
+    replies: list[tuple[int, bool]] = []
+    server._reply = lambda datagram, to: replies.append((struct.unpack_from("<H", datagram)[0], to in server.clients))
+    server.handle(proto.NAT_CONNECT, "", addr)
+    assert replies == [(proto.NAT_SERVERINFO, False)], "the server info went out before the stream began"
+    assert addr in server.clients
