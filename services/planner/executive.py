@@ -166,6 +166,8 @@ class Executive:
             if reply is not None:
                 return reply
             waited += self.t.motion_resend_s
+        if self.stop.is_set():
+            return STOPPED
         return EpisodeEnd("failed", f"no motion reply to {request_id} ('{step}') within {self.t.motion_s:.0f} s")
 
     def check_step(self, step: Step, world: m.MotionWorld, seed: int) -> m.MotionReply:

@@ -21,7 +21,8 @@ from services.bus.config import BusOptions, build_config
 from services.bus.session import Bus
 from services.kernel import messages as m
 from services.kernel.scene_loader import load_scene
-from services.planner.executive import STOPPED, Executive, Timeouts
+from services.kernel.step import Step
+from services.planner.executive import STOPPED, Executive, MotionUnavailable, Timeouts
 from services.planner.mailbox import Mailbox
 from tests.fakebus import FakeBus
 from tests.recorder.harness import router
@@ -87,3 +88,25 @@ def test_a_planner_stopped_while_it_waits_for_the_services_ends_its_episode_and_
     assert planner.returncode == 0, err[-500:]
     assert "planner stopped before the episode began" in err, "the executive did not end before the exit"
     assert "Traceback" not in err
+
+
+def test_a_planner_stopped_while_it_waits_for_a_motion_check_says_it_was_stopped() -> None:
+    scene = load_scene(ROOT / "scenes" / "soup_demo1.json")
+    ex = Executive(FakeBus("planner"), scene, stop=threading.Event(),
+                   timeouts=Timeouts(motion_s=LONG_S, motion_resend_s=LONG_S))
+    world = m.MotionWorld(scene=scene, robot=m.BaseState(x=0.0, y=0.0, theta=0.0), arm=m.ArmState(), objects=[])
+    raised: list[BaseException] = []
+
+    def check() -> None:
+        try:
+            ex.check_step(Step.parse("gofromto idle loc1 ladle loc1"), world, 0)
+        except MotionUnavailable as exc:
+            raised.append(exc)
+
+    asking = threading.Thread(target=check)
+    asking.start()  # no motion service answers
+    ex.stop.set()
+    ex.inputs.close()
+    asking.join(20)
+    assert not asking.is_alive() and [str(e) for e in raised] == ["planner stopped"], (
+        "a stop is not 'no motion reply within 120 s'")
