@@ -438,5 +438,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     up.add_argument("--secure-dir", metavar="DIR",
                     help="secure profile folder: reused if it holds one, else made there and kept "
                          "(implies --secure)")
-    up.set_defaults(func=run_episode)
+    up.set_defaults(func=up_main)
+
+
+class Terminated(BaseException):
+    """SIGTERM reached `tamp up`. A BaseException, like KeyboardInterrupt, so no ``except Exception`` on the way
+    swallows it before run_episode's ``finally`` has stopped the services."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second SIGTERM must not cut the stopping short
+    raise Terminated
+
+
+def up_main(args: argparse.Namespace) -> int:
+    """`tamp up`. SIGTERM (a service manager's stop, `kill`) stops every service as Ctrl-C does, exit 143;
+    by default it would end the launcher alone and leave its services running."""
+    if threading.current_thread() is not threading.main_thread():
+        return run_episode(args)
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return run_episode(args)
+    except Terminated:
+        print("tamp up: stopped (SIGTERM); every service stopped", file=sys.stderr)
+        return 143
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
