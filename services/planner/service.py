@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import threading
-from collections.abc import Callable
 from typing import Any
 
 from services.bus.config import add_bus_arguments
@@ -32,7 +31,7 @@ def run_planner(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     planner = Planner()  # warm: translator imported, search binary located, before any request
     outcome: dict[str, Any] = {}
-    ending: list[Callable[[], object]] = []
+    running: dict[str, Any] = {}  # the executive and its thread, once setup has made them
 
     def setup(bus: Any, stop: threading.Event) -> None:
         executive = Executive(bus, scene, mode=args.feasibility, seed=args.seed, planner=planner,
@@ -62,16 +61,17 @@ def run_planner(args: argparse.Namespace) -> int:
             if args.exit_when_done:
                 stop.set()
 
-        thread = threading.Thread(target=episode, name="executive", daemon=True)
-        ending.append(lambda: (executive.inputs.close(), thread.join(EXECUTIVE_JOIN_S)))
-        thread.start()
+        running["executive"] = executive
+        running["thread"] = threading.Thread(target=episode, name="executive", daemon=True)
+        running["thread"].start()
 
     def end_the_episode() -> None:
         """Stopped: the executive's waits return, it stops the robot and says why, with the bus still open.
         Joined, it is not left inside a Zenoh call as the interpreter finalises, where CPython's
         pthread_exit of it in PyO3's frames would abort the process (services/bus/joined.py)."""
-        for end in ending:
-            end()
+        if "thread" in running:
+            running["executive"].inputs.close()
+            running["thread"].join(EXECUTIVE_JOIN_S)
 
     code = run_service("planner", args, setup, before_close=end_the_episode)
     if code == 0 and args.exit_when_done:
