@@ -22,9 +22,17 @@ T = TypeVar("T")
 FAST_DEFAULT_EXAMPLES = 20
 """max_examples of a property test that sets none, under `make test-fast` (Hypothesis's default is 100)."""
 
-SHIPPED = pytest.mark.xdist_group("shipped")
-"""The mark of a test that reads the ``shipped_episode`` fixture (tests/conftest.py): pytest-xdist's
-``--dist loadgroup`` keeps them on the one worker that holds the episodes, so each runs once."""
+SHIPPED_GROUP = "shipped-"
+"""The prefix of the xdist group of the tests that read one shipped scene's episode (:func:`shipped`)."""
+
+
+def shipped(scene: str) -> pytest.MarkDecorator:
+    """The mark of a test that reads scenes/<scene>.json's episode from the ``shipped_episode`` fixture
+    (tests/conftest.py): pytest-xdist's ``--dist loadgroup`` sends every test of one scene to one worker,
+    so the episode runs once, and the scenes' groups spread over the workers (one group of all of them
+    was a third of the suite's time on one worker). The fixture refuses a scene its test is not marked for.
+    """
+    return pytest.mark.xdist_group(SHIPPED_GROUP + scene)
 
 
 def examples(n: int) -> int:

@@ -22,7 +22,7 @@ from services.kernel.scene_loader import load_scene
 from tests.integration.episode import Episode
 from tests.netutil import free_port
 from tests.paper import DEMO1_PLAN
-from tests.tiers import SHIPPED
+from tests.tiers import shipped
 
 REPO = Path(__file__).resolve().parents[2]
 SCENE = REPO / "scenes" / "clutter30.json"
@@ -87,7 +87,7 @@ def test_soak_recorder_keeps_every_frame(tmp_path: Path) -> None:
     assert int(meta["messages"]) == result.messages_logged
 
 
-@SHIPPED
+@shipped("clutter30")
 def test_clutter30_episode_reaches_the_goal(shipped_episode: Callable[[str], Episode]) -> None:
     episode = shipped_episode("clutter30")
     assert episode.code == 0, episode.out[-3000:]

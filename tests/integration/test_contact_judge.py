@@ -26,7 +26,7 @@ from services.recorder.logfile import LogReader
 from tests.integration.episode import REPO, run_up
 from tests.recorder.harness import client_bus, router, start_recorder, stop, tamp, wait_until
 from tests.robot_bridge.fixtures import kitchen_dict
-from tests.tiers import SHIPPED
+from tests.tiers import shipped
 
 pytestmark = pytest.mark.integration
 
@@ -91,8 +91,7 @@ def test_a_robot_commanded_into_a_table_is_stopped_and_the_audit_says_where(tmp_
     assert y == pytest.approx(3.0, abs=0.01)
 
 
-@SHIPPED
-@pytest.mark.parametrize("scene", SHIPPED_SCENES)
+@pytest.mark.parametrize("scene", [pytest.param(scene, marks=shipped(scene)) for scene in SHIPPED_SCENES])
 def test_shipped_scene_runs_without_a_collision_and_its_audit_finds_none(scene, shipped_episode):
     episode = shipped_episode(scene)
     assert episode.code == 0, episode.out
@@ -103,7 +102,7 @@ def test_shipped_scene_runs_without_a_collision_and_its_audit_finds_none(scene, 
     assert "no overlap" in audited.stdout and "against tamp/sim/truth" in audited.stdout
 
 
-@SHIPPED
+@shipped("two_tools_one_bench")
 @pytest.mark.timeout(600)
 def test_two_transfers_with_both_tools_on_one_bench_reach_the_goal_in_the_default_mode(shipped_episode):
     """The issue's layout: ladle and spoon 0.4 m apart on one bench. The default mode plans it
@@ -140,7 +139,7 @@ def _moved_onto_the_robot(source: Path, out: Path, body: str, from_s: float, to_
     return out
 
 
-@SHIPPED
+@shipped("soup_demo1")
 def test_the_audit_flags_a_log_edited_to_overlap_and_passes_the_original(shipped_episode, tmp_path):
     original = shipped_episode("soup_demo1").log
     passed = audit(original)

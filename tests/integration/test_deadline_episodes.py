@@ -8,12 +8,12 @@ import pytest
 
 from services.kernel import messages as m
 from tests.integration.episode import REPO, run_up
-from tests.tiers import SHIPPED
+from tests.tiers import shipped
 
 pytestmark = pytest.mark.integration
 
 
-@SHIPPED
+@shipped("soup_two_ladles_deadline")
 def test_the_nearer_ladle_meets_the_seconds_deadline_in_simulated_time(shipped_episode) -> None:
     episode = shipped_episode("soup_two_ladles_deadline")  # the contact judge's run of it, shared
     assert episode.code == 0, episode.out

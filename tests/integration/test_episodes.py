@@ -22,11 +22,13 @@ from services.bus.session import parse_attachment
 from services.kernel import messages as m
 from tests.integration.episode import REPO, Episode, LiveEpisode, rate_hz
 from tests.paper import DEMO1_PLAN, texts
-from tests.tiers import SHIPPED
+from tests.tiers import shipped
 
-pytestmark = [pytest.mark.integration, SHIPPED]
+pytestmark = pytest.mark.integration
+
+ON_DEMO1_WORKER = shipped("soup_demo1")
 """The demo1 fixture is per pytest process, and the determinism test reads it with the shipped soup_demo1:
-the whole module runs on the worker that holds the shipped episodes."""
+the tests that read it run on the worker that holds that episode."""
 
 
 class Probe:
@@ -72,6 +74,7 @@ def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
     return episode, probe, pids
 
 
+@ON_DEMO1_WORKER
 def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     episode, _, pids = demo1
     assert episode.code == 0, episode.out
@@ -82,6 +85,7 @@ def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     assert final.state == "succeeded" and final.goal_holds
 
 
+@ON_DEMO1_WORKER
 def test_independent_subscriber_sees_nothing_the_log_lacks(demo1) -> None:
     episode, probe, _ = demo1
     assert probe.unlabelled == 0, "every message carries its sender/seq attachment"
@@ -90,6 +94,7 @@ def test_independent_subscriber_sees_nothing_the_log_lacks(demo1) -> None:
     assert not missing, sorted(missing)[:10]
 
 
+@ON_DEMO1_WORKER
 def test_every_channel_has_a_schema_and_no_sequence_gaps(demo1) -> None:
     episode, _, _ = demo1
     channels = episode.channels()
@@ -101,6 +106,7 @@ def test_every_channel_has_a_schema_and_no_sequence_gaps(demo1) -> None:
     assert int(meta["messages"]) == len(episode.keys)
 
 
+@ON_DEMO1_WORKER
 def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
     episode, _, _ = demo1
     requests = {r.request_id for r in episode.of(m.MOTION_REQUEST)}
@@ -115,6 +121,7 @@ def test_log_shows_every_exchange_of_the_loop(demo1) -> None:
     assert episode.of(m.SCENE) and episode.of(m.TASK)
 
 
+@ON_DEMO1_WORKER
 def test_rates_of_the_time_base(demo1) -> None:
     """Mocap frames at 240 Hz of sim time, robot state at the bridge's 50 Hz, world state only on change."""
     episode, _, _ = demo1
@@ -132,6 +139,7 @@ def test_rates_of_the_time_base(demo1) -> None:
     assert revisions == sorted(revisions)
 
 
+@ON_DEMO1_WORKER
 def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_path) -> None:
     episode, _, _ = demo1
     rrd = tmp_path / "x.rrd"
@@ -152,6 +160,7 @@ def test_rerun_converts_the_log_into_transforms_of_robot_and_objects(demo1, tmp_
     assert translations > 1000
 
 
+@ON_DEMO1_WORKER
 def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
     episode, _, _ = demo1
     proc = subprocess.run([sys.executable, "-m", "services.cli", "replay", str(episode.log), "--verify"],
@@ -160,6 +169,7 @@ def test_replay_verify_passes_on_the_fresh_log(demo1) -> None:
     assert "different 0" in proc.stdout + proc.stderr
 
 
+@ON_DEMO1_WORKER
 def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Callable[[str], Episode]) -> None:
     """Planner and motion outputs depend only on inputs and seeds (what --verify relies on).
 
@@ -202,7 +212,9 @@ def _without_header(msg):
     return msg
 
 
-@pytest.mark.parametrize(("scene", "tool", "steps"), [("soup_demo2", "ladle", 5), ("soup_demo3", "cup", 7)])
+@pytest.mark.parametrize(("scene", "tool", "steps"), [
+    pytest.param("soup_demo2", "ladle", 5, marks=shipped("soup_demo2")),
+    pytest.param("soup_demo3", "cup", 7, marks=shipped("soup_demo3"))])
 def test_demos_2_and_3_reach_the_goal(shipped_episode: Callable[[str], Episode], scene: str, tool: str,
                                       steps: int) -> None:
     episode = shipped_episode(scene)

@@ -20,7 +20,7 @@ import shapely
 
 from services.kernel import messages as m
 from tests.integration.episode import REPO, Episode, plan_causes, run_up
-from tests.tiers import SHIPPED
+from tests.tiers import shipped
 
 pytestmark = pytest.mark.integration
 
@@ -78,7 +78,7 @@ def base_during_pushes(episode: Episode) -> list[np.ndarray]:
     return out
 
 
-@SHIPPED
+@shipped("push_ladle_across_island")
 def test_the_stick_pushes_the_ladle_within_reach_and_the_soup_is_served(shipped_episode) -> None:
     episode = shipped_episode("push_ladle_across_island")
     assert episode.code == 0, episode.out
@@ -110,7 +110,7 @@ def assert_raked_towards_the_robot(episode: Episode) -> None:
         assert np.linalg.norm(slid[:2] - base) < np.linalg.norm(start - base) - 0.05, (slid, base)
 
 
-@SHIPPED
+@shipped("rake_ladle_off_counter")
 def test_the_hook_rakes_the_ladle_off_the_back_of_the_counter_and_the_soup_is_served(shipped_episode) -> None:
     episode = shipped_episode("rake_ladle_off_counter")
     assert episode.code == 0, episode.out
