@@ -30,7 +30,6 @@ from services.bus.secure import (
     make_secure_profile,
     run_with_profile,
 )
-from tests.integration.episode import run_up
 from tests.netutil import free_port, wait_listening, wait_until
 
 pytestmark = pytest.mark.integration
@@ -183,19 +182,6 @@ def test_tls_with_another_ca_is_refused(profile: SecureProfile, tmp_path: Path) 
     plain = client_config_dict(profile.endpoint.replace("tls/", "tcp/"), None, "planner", password)
     with pytest.raises(zenoh.ZError, match="Unable to connect"):
         open_with(tmp_path, "plain", plain)
-
-
-def test_tamp_up_secure_reaches_the_goal(tmp_path: Path) -> None:
-    episode = run_up("soup_demo1", tmp_path / "secure.mcap", "--secure", endpoint=f"tls/127.0.0.1:{free_port()}")
-    assert episode.code == 0, episode.out[-4000:]
-    assert "goal holds" in episode.out
-    # Every service's output got through the ACL to the recorder (a key missing from WRITE_KEYS
-    # would be dropped silently by the router and show up here).
-    topics = episode.topics
-    expected = {"tamp/scene", "tamp/task", "tamp/plan", "tamp/episode/status", "tamp/motion/request",
-                "tamp/motion/reply", "tamp/robot/command", "tamp/robot/state", "tamp/robot/feedback",
-                "tamp/sim/clock", "tamp/mocap/frame", "tamp/world/state", "tamp/viz/transforms"}
-    assert expected <= topics, f"missing under the ACL: {sorted(expected - topics)}"
 
 
 def test_run_with_profile_throws_away_or_keeps_and_reuses(tmp_path: Path,

@@ -68,7 +68,10 @@ def test_a_viewer_catches_up_on_what_the_planner_may_answer_for(profile: SecureP
             session.close()
 
 
-def test_tamp_up_secure_view_save_draws_the_episode_as_the_view_user(tmp_path) -> None:
+def test_tamp_up_secure_reaches_the_goal_and_the_view_user_draws_it(tmp_path) -> None:
+    """`tamp up --secure --view-save`: every service's output gets through the ACL to the recorder, and the
+    viewer, running as the read-only ``view`` user, draws the episode. (One episode for both: the viewer is
+    one more client of the router, and the recorder's and the services' rules are the same without it.)"""
     import rerun as rr
 
     from tests.integration.episode import run_up
@@ -79,6 +82,11 @@ def test_tamp_up_secure_view_save_draws_the_episode_as_the_view_user(tmp_path) -
                      endpoint=f"tls/127.0.0.1:{free_port()}")
     assert episode.code == 0, episode.out[-4000:]
     assert "view up" in episode.out and "goal holds" in episode.out
+    # A key missing from WRITE_KEYS would be dropped silently by the router and be missing here.
+    expected = {"tamp/scene", "tamp/task", "tamp/plan", "tamp/episode/status", "tamp/motion/request",
+                "tamp/motion/reply", "tamp/robot/command", "tamp/robot/state", "tamp/robot/feedback",
+                "tamp/sim/clock", "tamp/mocap/frame", "tamp/world/state", "tamp/viz/transforms"}
+    assert expected <= episode.topics, f"missing under the ACL: {sorted(expected - episode.topics)}"
     paths = {chunk.entity_path for chunk in rr.chunk.RrdReader(live).stream()}
     for path in ("/world/objects/ladle/shape", "/world/robot/urdf/base_link", "/world/plan/steps/00/base", "/plan",
                  "/logs/planner"):
