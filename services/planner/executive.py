@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -181,8 +182,35 @@ class Executive:
             raise MotionUnavailable(reply.reason)
         return reply
 
-    def _stop_robot(self) -> None:
-        self.port.publish(m.ROBOT_COMMAND, m.RobotCommand(command_id=self.ids.stop(), kind="stop"))
+    def _stop_robot(self) -> str:
+        """Send a stop; its command id."""
+        command_id = self.ids.stop()
+        self.port.publish(m.ROBOT_COMMAND, m.RobotCommand(command_id=command_id, kind="stop"))
+        return command_id
+
+    def _stop_and_wait_at_rest(self) -> None:
+        """Stop the robot, then wait for a world state that shows it stopped: the stop's feedback, then
+        mocap's frames and the bridge's state it was made of both from after it.
+
+        After a service or the router was gone, the latest world state can mix instants: mocap, hearing
+        the bridge again, may combine the arm of now (a robot state) with the base and the held tool of
+        before the outage (its last frames). Planned from that, every step of the held tool is infeasible:
+        a router restarted during step 3 of demo 1 (a stress run) replanned from a world with the ladle
+        0.22 m from the gripper, "the held object's pose and the arm's disagree", and the episode ended
+        infeasible. Without the stop's answer within effect_s, or a state within catch_up_s, the latest
+        state is planned from, as before.
+        """
+        command_id = self._stop_robot()
+        deadline = time.monotonic() + self.t.effect_s
+        while not self.stop.is_set() and (left := deadline - time.monotonic()) > 0:
+            fb = self.inputs.next_feedback(left)
+            if fb is None or fb.command_id != command_id:
+                continue  # a wake-up for a world change, or an older command's feedback: over anyway
+            if fb.status in TERMINAL_FEEDBACK:
+                self.inputs.wait_world(self.t.catch_up_s, lambda w, at_ns=fb.header.stamp_ns:
+                                       w.header.stamp_ns >= at_ns and w.robot_stamp_ns >= at_ns)
+            if fb.status != "accepted":
+                return
 
     # -- the episode -----------------------------------------------------------
 
@@ -407,7 +435,7 @@ class Executive:
         if not self.inputs.wait_alive(service, self.t.services_s):
             return EpisodeEnd("failed", f"{service} went away during '{step}' and was not back within "
                               f"{self.t.services_s:.0f} s")
-        self._stop_robot()
+        self._stop_and_wait_at_rest()
         return Replan(f"{service} lost during '{step}'; it is back")
 
     # -- watching the world -----------------------------------------------------

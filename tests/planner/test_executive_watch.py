@@ -25,8 +25,23 @@ def executive(services_s: float = 5.0) -> tuple[Executive, FakeBus]:
     return ex, bus
 
 
+def answer_stops(ex: Executive, bus: FakeBus, stamp_ns: int = 50) -> None:
+    """A bridge that stops at once (feedback stamped ``stamp_ns``), and mocap's state from after it."""
+    def bridge(cmd: m.RobotCommand) -> None:
+        if cmd.kind == "stop":
+            fb = m.RobotFeedback(command_id=cmd.command_id, status="succeeded")
+            fb.header = m.Header(sender="bridge", seq=1, stamp_ns=stamp_ns)
+            ex.inputs.on_feedback(fb)
+            world = world_at(2, [], stamp_ns=stamp_ns)
+            world.robot_stamp_ns = stamp_ns
+            ex.inputs.on_world_state(world)
+
+    bus.subscribe(m.ROBOT_COMMAND, bridge)
+
+
 def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
     ex, bus = executive()
+    answer_stops(ex, bus)
     losses = ex.inputs.loss_counts()
 
     def restart() -> None:
@@ -41,6 +56,7 @@ def test_a_bridge_restarted_during_a_step_stops_the_robot_and_replans() -> None:
 
 def test_motion_lost_during_a_step_stops_the_robot_at_once_and_replans_when_it_is_back() -> None:
     ex, bus = executive()
+    answer_stops(ex, bus)
     losses = ex.inputs.loss_counts()
     stops_while_gone: list[int] = []
 
@@ -130,3 +146,42 @@ def test_a_replan_does_not_wait_past_effect_s_for_a_revision_a_restarted_mocap_n
     done = threading.Event()
     threading.Thread(target=lambda: (ex._world_to_plan_from(), done.set()), daemon=True).start()
     assert done.wait(5.0), "the next replan waited again for revision 41"
+
+
+def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_stop() -> None:
+    """A reconnected mocap can publish the arm of now with the frames of before the outage (a router restart in
+    a stress run: the ladle 0.22 m from the gripper, every move infeasible). The replan must wait for the stop's
+    feedback and a state whose frames and robot state both come after it."""
+    ex, bus = executive()
+    mixed = world_at(7, [], stamp_ns=100)
+    mixed.robot_stamp_ns = 900  # the arm of now, the poses of before
+    ex.inputs.on_world_state(mixed)
+    at_rest = world_at(8, [], stamp_ns=1010)
+    at_rest.robot_stamp_ns = 1005
+    frames_late = world_at(9, [], stamp_ns=990)  # newer than the mixed one, but its frames predate the stop
+    frames_late.robot_stamp_ns = 1005
+
+    def bridge(cmd: m.RobotCommand) -> None:  # answers the stop, then mocap catches up in two states
+        if cmd.kind == "stop":
+            for status in ("accepted", "succeeded"):
+                fb = m.RobotFeedback(command_id=cmd.command_id, status=status)
+                fb.header = m.Header(sender="bridge", seq=1, stamp_ns=1000)
+                ex.inputs.on_feedback(fb)
+            threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
+            threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
+
+    bus.subscribe(m.ROBOT_COMMAND, bridge)
+    ended = ex._service_lost("bridge", STEP)
+    assert isinstance(ended, Replan) and "bridge lost during" in ended.cause
+    assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"]
+    assert ex._world_to_plan_from().revision == 8
+
+
+def test_a_stop_nobody_answers_does_not_hold_the_replan_past_effect_s() -> None:
+    ex, bus = executive()
+    ex.t = Timeouts(services_s=5.0, step_s=10.0, effect_s=0.2)
+    ex.inputs.on_world_state(world_at(7, []))
+    done = threading.Event()
+    threading.Thread(target=lambda: (ex._service_lost("bridge", STEP), done.set()), daemon=True).start()
+    assert done.wait(5.0), "the replan waited past effect_s for a stop's feedback that never came"
+    assert ex._world_to_plan_from().revision == 7
