@@ -192,13 +192,13 @@ class Executive:
         """Stop the robot, then wait for a world state that shows it stopped: the stop's feedback, then
         mocap's frames and the bridge's state it was made of both from after it.
 
-        After a service or the router was gone, the latest world state can mix instants: mocap, hearing
-        the bridge again, may combine the arm of now (a robot state) with the base and the held tool of
-        before the outage (its last frames). Planned from that, every step of the held tool is infeasible:
-        a router restarted during step 3 of demo 1 (a stress run) replanned from a world with the ladle
-        0.22 m from the gripper, "the held object's pose and the arm's disagree", and the episode ended
-        infeasible. Without the stop's answer within effect_s, or a state within catch_up_s, the latest
-        state is planned from, as before.
+        After a service or the router was gone, the latest world state the planner holds can be from before
+        the outage. A router restarted during step 3 of demo 1 (a stress run): the bridge drove on and ended
+        the step meanwhile, and the replan, 20 ms of sim time after the stop, was made from the last world
+        state heard before the outage, 25 s older, taken mid-drive (its frames behind its arm: the ladle
+        0.22 m from the gripper). Every move of the ladle was infeasible from there, and the episode ended
+        infeasible with the ladle already in the pot. Without the stop's answer within effect_s, or such a
+        state within catch_up_s, the latest state is planned from, as before.
         """
         command_id = self._stop_robot()
         deadline = time.monotonic() + self.t.effect_s

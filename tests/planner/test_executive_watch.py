@@ -149,12 +149,12 @@ def test_a_replan_does_not_wait_past_effect_s_for_a_revision_a_restarted_mocap_n
 
 
 def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_stop() -> None:
-    """A reconnected mocap can publish the arm of now with the frames of before the outage (a router restart in
-    a stress run: the ladle 0.22 m from the gripper, every move infeasible). The replan must wait for the stop's
+    """After an outage the planner's latest world state can be from before it (a router restart in a stress run:
+    the replan used a state 25 s old, every move of the ladle infeasible). The replan must wait for the stop's
     feedback and a state whose frames and robot state both come after it."""
     ex, bus = executive()
     mixed = world_at(7, [], stamp_ns=100)
-    mixed.robot_stamp_ns = 900  # the arm of now, the poses of before
+    mixed.robot_stamp_ns = 900  # from before the outage
     ex.inputs.on_world_state(mixed)
     at_rest = world_at(8, [], stamp_ns=1010)
     at_rest.robot_stamp_ns = 1005
