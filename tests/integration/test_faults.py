@@ -75,7 +75,9 @@ ROUTER_FLAKE = pytest.mark.xfail(strict=False, reason=(
     "every 5 s for 60 s and no reply - although the recorder heard every request; alone it passes. To be "
     "found: whether motion's subscriber or its reply publisher is not re-declared on the new router. It "
     "failed again in a make test-stress run on 2026-12-17 (pytest -q kept no details) with zenoh's shared "
-    "memory off, so shared memory (the cause of the spilled pot's lost PlanMsg, issue 21) is not its cause"))
+    "memory off, so shared memory is not its cause. A second way this case failed, found in a loop of it under "
+    "stress-ng (1 run in 10, 2026-12-17) and fixed: the replan used the last world state from before the "
+    "outage and ended infeasible (Executive._stop_and_wait_at_rest); the episode may have failed so before"))
 
 
 @pytest.mark.parametrize("service", ["motion", "planner", "mocap", pytest.param("router", marks=ROUTER_FLAKE),
