@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -97,6 +98,12 @@ class Replan:
 
 Ending = EpisodeEnd | Replan
 """How a step, a wait or a plan ended other than by going on."""
+
+
+def made_after(at_ns: int) -> Callable[[m.WorldState], bool]:
+    """Whether a world state is made of frames and a bridge state both stamped at or after ``at_ns``: one
+    that shows what the robot did up to then (a step's end, a stop), not a state heard before it."""
+    return lambda w: w.header.stamp_ns >= at_ns and w.robot_stamp_ns >= at_ns
 
 
 def world_stamp(world: m.WorldState | None, default_ns: int) -> int:
@@ -207,8 +214,7 @@ class Executive:
             if fb is None or fb.command_id != command_id:
                 continue  # a wake-up for a world change, or an older command's feedback: over anyway
             if fb.status in TERMINAL_FEEDBACK:
-                self.inputs.wait_world(self.t.catch_up_s, lambda w, at_ns=fb.header.stamp_ns:
-                                       w.header.stamp_ns >= at_ns and w.robot_stamp_ns >= at_ns)
+                self.inputs.wait_world(self.t.catch_up_s, made_after(fb.header.stamp_ns))
             if fb.status != "accepted":
                 return
 
@@ -346,8 +352,7 @@ class Executive:
         # The world as mocap saw it once the step had ended, the arm's too (the bridge's state of the tick
         # the step ended in; one from before is a few millimetres short: CI saw the next step planned from
         # an arm still 3.4 mm out, and two runs of demo 1 sent different commands); the effect must show in it.
-        observed = self.inputs.wait_world(self.t.catch_up_s,
-                                          lambda w: w.header.stamp_ns >= done and w.robot_stamp_ns >= done)
+        observed = self.inputs.wait_world(self.t.catch_up_s, made_after(done))
         if observed is None:
             return EpisodeEnd("failed",
                               f"mocap showed no world state after '{step}' within {self.t.catch_up_s:.0f} s")
