@@ -25,13 +25,18 @@ def executive(services_s: float = 5.0) -> tuple[Executive, FakeBus]:
     return ex, bus
 
 
+def feedback(command_id: str, status: str, stamp_ns: int) -> m.RobotFeedback:
+    """The bridge's feedback on a command, stamped on its clock."""
+    fb = m.RobotFeedback(command_id=command_id, status=status)
+    fb.header = m.Header(sender="bridge", seq=1, stamp_ns=stamp_ns)
+    return fb
+
+
 def answer_stops(ex: Executive, bus: FakeBus, stamp_ns: int = 50) -> None:
     """A bridge that stops at once (feedback stamped ``stamp_ns``), and mocap's state from after it."""
     def bridge(cmd: m.RobotCommand) -> None:
         if cmd.kind == "stop":
-            fb = m.RobotFeedback(command_id=cmd.command_id, status="succeeded")
-            fb.header = m.Header(sender="bridge", seq=1, stamp_ns=stamp_ns)
-            ex.inputs.on_feedback(fb)
+            ex.inputs.on_feedback(feedback(cmd.command_id, "succeeded", stamp_ns))
             world = world_at(2, [], stamp_ns=stamp_ns)
             world.robot_stamp_ns = stamp_ns
             ex.inputs.on_world_state(world)
@@ -85,9 +90,7 @@ def test_a_bridge_that_does_not_come_back_ends_the_episode() -> None:
 
 def test_feedback_still_ends_the_step_while_the_bridge_stays() -> None:
     ex, bus = executive()
-    fb = m.RobotFeedback(command_id="c1", status="succeeded")
-    fb.header = m.Header(sender="bridge", seq=3, stamp_ns=42)
-    threading.Timer(0.1, ex.inputs.on_feedback, args=(fb,)).start()
+    threading.Timer(0.1, ex.inputs.on_feedback, args=(feedback("c1", "succeeded", 42),)).start()
     assert ex.await_command("c1", 0, STEP, ex.inputs.loss_counts()) == 42
     assert bus.of(m.ROBOT_COMMAND) == []
 
@@ -164,9 +167,7 @@ def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_sto
     def bridge(cmd: m.RobotCommand) -> None:  # answers the stop, then mocap catches up in two states
         if cmd.kind == "stop":
             for status in ("accepted", "succeeded"):
-                fb = m.RobotFeedback(command_id=cmd.command_id, status=status)
-                fb.header = m.Header(sender="bridge", seq=1, stamp_ns=1000)
-                ex.inputs.on_feedback(fb)
+                ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
             threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
             threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
 
