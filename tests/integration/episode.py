@@ -45,11 +45,11 @@ class Episode:
     code: int
     out: str
     log: Path
-    raw: dict[str, list[tuple[str, bytes]]] = field(default_factory=lambda: defaultdict(list))
+    raw: dict[str, list[tuple[str, bytes]]] = field(default_factory=lambda: defaultdict(list), repr=False)
     """topic -> (message encoding, payload) of every message, in log order."""
-    stamps: dict[str, list[int]] = field(default_factory=lambda: defaultdict(list))
-    keys: set[tuple[str, str, int]] = field(default_factory=set)
-    _decoded: dict[str, list[Any]] = field(default_factory=dict)
+    stamps: dict[str, list[int]] = field(default_factory=lambda: defaultdict(list), repr=False)
+    keys: set[tuple[str, str, int]] = field(default_factory=set, repr=False)
+    _decoded: dict[str, list[Any]] = field(default_factory=dict, repr=False)
 
     def of(self, topic: m.Topic) -> list[Any]:
         """The topic's messages, typed (protobuf ones as bytes)."""
@@ -57,6 +57,28 @@ class Episode:
             self._decoded[topic.key] = [m.decode(data, topic.type) if encoding == "json" else data
                                         for encoding, data in self.raw.get(topic.key, [])]
         return self._decoded[topic.key]
+
+    def why(self, limit: int = 12) -> str:
+        """The launcher's lines, then what the log says went wrong: each plan (its cause and first steps), the
+        infeasible motion replies (step, stage, reason) and the feedback that was not a success.
+
+        For an assertion's message: a run that fails once in a while in CI leaves only what pytest
+        prints, and "infeasible: goal unreachable" alone does not say whether the world, the motion
+        planner or the timing was wrong.
+        """
+        lines = [self.out, "--- from the log:"]
+        for plan in self.of(m.PLAN):
+            lines.append(f"plan {plan.plan_id} ({plan.status}, cause {plan.cause!r}, world revision "
+                         f"{plan.world_revision}): {', '.join(str(s) for s in plan.steps[:3])}")
+        refused = [r for r in self.of(m.MOTION_REPLY) if not r.feasible]
+        for reply in refused[:limit]:
+            lines.append(f"motion {reply.request_id} '{reply.step}': {reply.stage}: {reply.reason}")
+        if len(refused) > limit:
+            lines.append(f"... and {len(refused) - limit} more infeasible motion replies")
+        for fb in self.of(m.ROBOT_FEEDBACK):
+            if fb.status not in ("accepted", "succeeded"):
+                lines.append(f"feedback {fb.command_id} {fb.status} at {fb.header.stamp_ns / 1e9:.2f} s: {fb.reason}")
+        return "\n".join(lines)
 
     @property
     def topics(self) -> set[str]:

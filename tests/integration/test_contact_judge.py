@@ -94,7 +94,7 @@ def test_a_robot_commanded_into_a_table_is_stopped_and_the_audit_says_where(tmp_
 @pytest.mark.parametrize("scene", [pytest.param(scene, marks=shipped(scene)) for scene in SHIPPED_SCENES])
 def test_shipped_scene_runs_without_a_collision_and_its_audit_finds_none(scene, shipped_episode):
     episode = shipped_episode(scene)
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert episode.of(m.SIM_COLLISION) == [], episode.out
     assert episode.of(m.EPISODE_STATUS)[-1].collisions == 0
     audited = audit(episode.log)
@@ -108,7 +108,7 @@ def test_two_transfers_with_both_tools_on_one_bench_reach_the_goal_in_the_defaul
     """The issue's layout: ladle and spoon 0.4 m apart on one bench. The default mode plans it
     first time (14 steps: each tool used, let go in the container it filled) and the run ends at the goal."""
     episode = shipped_episode("two_tools_one_bench")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     plan = episode.of(m.PLAN)[-1]
     steps = [str(s) for s in plan.steps]
     assert len(steps) == 14 and len(plan.iterations) == 1, steps
@@ -189,7 +189,7 @@ def test_an_obstacle_moved_onto_the_drive_path_is_seen_and_driven_around(tmp_pat
     # put the crate in the sweep 9 s before (PlanWatch replayed on them flags it at once). At twice real time it
     # lands over a metre ahead of the robot (still raising its lift): seen and stopped for with room to spare.
     episode = run_up(path, log, "--event", "step1+3:move:crate:0.88,1.8,0", "--speed", "2")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     plans = episode.of(m.PLAN)
     assert len(plans) >= 2 and "path blocked by crate" in plans[1].cause, [p.cause for p in plans]
     assert episode.of(m.SIM_COLLISION) == []

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.integration
 @shipped("soup_two_ladles_deadline")
 def test_the_nearer_ladle_meets_the_seconds_deadline_in_simulated_time(shipped_episode) -> None:
     episode = shipped_episode("soup_two_ladles_deadline")  # the contact judge's run of it, shared
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     plan = episode.of(m.PLAN)[0]
     assert "ladle_near" in plan.steps[0].objects and not plan.iterations[0].feasible  # the far one was too slow
     final = episode.of(m.EPISODE_STATUS)[-1]

@@ -77,7 +77,7 @@ def demo1(tmp_path_factory) -> tuple[Episode, Probe, list[int]]:
 @ON_DEMO1_WORKER
 def test_demo1_reaches_the_goal_with_the_papers_plan(demo1) -> None:
     episode, _, pids = demo1
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert len(set(pids)) == 5, f"recorder, mocap, motion, bridge, planner as separate processes: {pids}"
     plans = episode.of(m.PLAN)
     assert [texts(p.steps) for p in plans] == [DEMO1_PLAN]
@@ -180,7 +180,7 @@ def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Call
     """
     first, _, _ = demo1
     second = shipped_episode("soup_demo1")
-    assert second.code == 0, second.out
+    assert second.code == 0, second.why()
 
     def replies(ep: Episode) -> dict[bytes, bytes]:
         return {m.encode(_without_header(r.request)): m.encode(_without_header(r)) for r in ep.of(m.MOTION_REPLY)}
@@ -218,7 +218,7 @@ def _without_header(msg):
 def test_demos_2_and_3_reach_the_goal(shipped_episode: Callable[[str], Episode], scene: str, tool: str,
                                       steps: int) -> None:
     episode = shipped_episode(scene)
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     plan = episode.of(m.PLAN)[-1]
     assert len(plan.steps) == steps and all(tool in s.objects for s in plan.steps)
     if scene == "soup_demo3":

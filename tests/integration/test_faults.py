@@ -86,7 +86,7 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     log = tmp_path / "L.mcap"
     episode, killed_at_ns = run_and_kill(service, log)
     assert f"{service} died (code -9); restarted" in episode.out, episode.out
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     if service != "router":
         # the recorder stayed up and connected: the log of the whole episode has nothing missing
         with open(log, "rb") as f:
@@ -119,7 +119,7 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
 def test_killed_recorder_loses_only_its_own_window(tmp_path: Path) -> None:
     log = tmp_path / "L.mcap"
     episode, _ = run_and_kill("recorder", log)
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     second = tmp_path / "L.restart1.mcap"
     fixed = tmp_path / "fixed.mcap"
     subprocess.run([sys.executable, "-m", "services.cli", "record", "--recover", str(log), "-o", str(fixed)],

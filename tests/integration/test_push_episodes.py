@@ -81,7 +81,7 @@ def base_during_pushes(episode: Episode) -> list[np.ndarray]:
 @shipped("push_ladle_across_island")
 def test_the_stick_pushes_the_ladle_within_reach_and_the_soup_is_served(shipped_episode) -> None:
     episode = shipped_episode("push_ladle_across_island")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert len(pushes(episode)) == 1, episode.out
     assert any(c.startswith("pushed ladle") for c in plan_causes(episode)), plan_causes(episode)
     slid = assert_slid_on_the_island(episode)
@@ -96,7 +96,7 @@ def test_with_push_noise_the_ladle_ends_short_and_is_pushed_again(tmp_path) -> N
     faults = tmp_path / "faults.json"
     faults.write_text(json.dumps({"push_slip": 0.8, "seed": 4}))
     episode = run_up(REPO / "scenes" / "push_ladle_across_island.json", tmp_path / "L.mcap", "--faults", str(faults))
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert len(pushes(episode)) >= 2, episode.out
     causes = plan_causes(episode)
     assert sum(c.startswith("pushed ladle") for c in causes) >= 2, causes
@@ -113,7 +113,7 @@ def assert_raked_towards_the_robot(episode: Episode) -> None:
 @shipped("rake_ladle_off_counter")
 def test_the_hook_rakes_the_ladle_off_the_back_of_the_counter_and_the_soup_is_served(shipped_episode) -> None:
     episode = shipped_episode("rake_ladle_off_counter")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert [str(c.step) for c in pushes(episode)] == ["push stick loc1 ladle"], episode.out
     assert_raked_towards_the_robot(episode)
     final = episode.of(m.EPISODE_STATUS)[-1]
@@ -124,7 +124,7 @@ def test_with_push_noise_the_hook_rakes_again(tmp_path) -> None:
     faults = tmp_path / "faults.json"
     faults.write_text(json.dumps({"push_slip": 1.0, "push_angle_error_rad": 0.2, "seed": 1}))
     episode = run_up(REPO / "scenes" / "rake_ladle_off_counter.json", tmp_path / "L.mcap", "--faults", str(faults))
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert len(pushes(episode)) >= 2, episode.out
     assert sum(c.startswith("pushed ladle") for c in plan_causes(episode)) >= 2, plan_causes(episode)
     assert_raked_towards_the_robot(episode)

@@ -26,7 +26,7 @@ def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
     # mocap has caught up (the change is then caught before the grip: next test); at 1.5x real time the
     # rest of the drive lasts at least 9.9 s of wall time however loaded the machine is.
     episode = run_up("soup_demo1", tmp_path / "L.mcap", "--speed", "1.5", "--event", "step1+4:move:ladle:1.25,3.1,0.6")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     causes = plan_causes(episode)
     assert len(causes) >= 2 and "moved ladle" in causes[1], causes
     stops = [c for c in episode.of(m.ROBOT_COMMAND) if c.kind == "stop"]
@@ -37,7 +37,7 @@ def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
 
 def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
     episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "step1+10:move:ladle:1.25,3.1,0.6")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     assert any("ladle" in c and "moved" in c for c in plan_causes(episode)[1:]), plan_causes(episode)
     world_after = [w for w in episode.of(m.WORLD_STATE) if w.held == "ladle"]
     assert next(o.pose.position for o in world_after[0].objects if o.name == "ladle")[0] > 1.2
@@ -50,7 +50,7 @@ def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
 
 def test_ladle_removed_before_it_is_gripped_switches_to_the_cup(tmp_path) -> None:
     episode = run_up("soup_ladle_or_cup", tmp_path / "L.mcap", "--event", "step1+2:remove:ladle")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     plans = episode.of(m.PLAN)
     assert "ladle" in plans[0].steps[0].objects
     assert "removed ladle" in plans[-1].cause
@@ -60,7 +60,7 @@ def test_ladle_removed_before_it_is_gripped_switches_to_the_cup(tmp_path) -> Non
 
 def test_grip_that_fails_once_is_retried(tmp_path) -> None:
     episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "1:grip_fail:ladle")
-    assert episode.code == 0, episode.out
+    assert episode.code == 0, episode.why()
     failed = [f for f in episode.of(m.ROBOT_FEEDBACK) if f.status == "failed"]
     assert len(failed) == 1
     plans = episode.of(m.PLAN)
