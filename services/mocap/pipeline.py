@@ -56,13 +56,25 @@ class MocapPipeline:
             self.set_scene(scene)
 
     def set_scene(self, scene: Scene) -> None:
-        """Start estimating a (new) scene: only its objects and the robot pass the filter."""
+        """Start estimating a (new) scene: only its objects and the robot pass the filter.
+
+        The scene it already estimates changes nothing. Every planner announces its scene on tamp/scene,
+        a restarted one too, in the middle of an episode; a new estimator would start from the scene file
+        (the objects where the file puts them, its contents) with no word yet from the bridge. Its first
+        state, made on the next frame, said the robot held nothing. A planner restarted in step 3 of demo 1
+        planned from that state, planned to reach for the ladle it held, and ended infeasible (CI,
+        2026-12-17). A different scene does start a new estimator, which keeps what the bridge last said
+        about the robot (services.mocap.world_state.WorldStateEstimator.carry_robot).
+        """
         with self._lock:
-            self.filter.set_known_bodies([o.name for o in scene.objects] + [ROBOT_BODY])
             previous = self.estimator
+            if previous is not None and previous.scene == scene:
+                return
+            self.filter.set_known_bodies([o.name for o in scene.objects] + [ROBOT_BODY])
             self.estimator = WorldStateEstimator(scene, self.thresholds, gripper=self._gripper)
             if previous is not None:  # revisions never go back, so "newer" stays meaningful to the planner
                 self.estimator.revision = previous.revision
+                self.estimator.carry_robot(previous)
 
     def on_frame(self, frame: Frame) -> None:
         """A frame from the source."""

@@ -141,6 +141,16 @@ class WorldStateEstimator:
                 self._found_again.add(name)
         return self._evaluate(obs.stamp_ns)
 
+    def carry_robot(self, previous: WorldStateEstimator) -> None:
+        """Take over where ``previous`` had the robot and what the bridge last told it (the arm, what is
+        held, its stamp): the robot did not move to the new scene file's start. A held object the new
+        scene has not is dropped."""
+        held = previous.robot.held if previous.robot.held in self.poses else None
+        self.robot = f.RobotView(base=previous.robot.base, arm=previous.robot.arm, held=held,
+                                 held_loc=previous.robot.held_loc if held is not None else None)
+        self._robot_stamp_ns = previous._robot_stamp_ns
+        self._moving = previous._moving
+
     def on_robot_state(self, state: m.RobotState) -> Update:
         """The bridge's robot state: arm, held object; the base too until mocap sees the robot."""
         self.robot.arm = state.arm

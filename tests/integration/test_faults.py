@@ -99,6 +99,11 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
         # on the logged clock: stopped after the kill, before the step's 22 s were over
         assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 22_000_000_000
         assert str(plans(log)[-1].steps[0]).startswith("move ladle"), "re-planned from the current state"
+        # the restarted planner announced its scene again, and mocap did not forget what the bridge had said
+        # (services.mocap.pipeline.MocapPipeline.set_scene): no state without the robot after one with it
+        stamps = [m.decode(x.data, m.WorldState).robot_stamp_ns for x in read_messages(log)
+                  if x.topic == m.WORLD_STATE.key]
+        assert 0 not in stamps[stamps.index(next(s for s in stamps if s)):], "a world state forgot the robot"
     if service == "motion":
         # the executive cannot re-check a changing world without motion: the robot waits at rest
         assert any(f.status == "stopped" and f.command_id == STEP3 for f in feedback), (
