@@ -16,6 +16,7 @@ import re
 from dataclasses import dataclass
 
 _COMMAND = re.compile(r"^(?P<episode>.+)/p(?P<plan>[0-9]+)/s(?P<index>[0-9]+)$")
+_STOP = re.compile(r"^(?P<episode>.+)/stop(?P<plan>-?[0-9]+)$")
 
 
 @dataclass(frozen=True)
@@ -46,6 +47,12 @@ def step_index_of(command_id: str) -> int | None:
     """The step index (from 0) a step's command is for (None: not a step's command, e.g. a stop)."""
     match = _COMMAND.match(command_id)
     return int(match["index"]) if match is not None else None
+
+
+def plan_of(command_id: str, episode_id: str) -> int | None:
+    """The plan number a command of episode ``episode_id`` (a step's or a stop) was sent under, else None."""
+    match = _COMMAND.match(command_id) or _STOP.match(command_id)
+    return int(match["plan"]) if match is not None and match["episode"] == episode_id else None
 
 
 def execute_request_of(command_id: str) -> str | None:

@@ -31,7 +31,7 @@ from typing import Protocol
 
 from services.kernel import messages as m
 from services.kernel.errors import TampError
-from services.kernel.ids import PlanIds
+from services.kernel.ids import PlanIds, plan_of
 from services.kernel.scene import Scene
 from services.kernel.step import Step
 from services.planner.deadline_watch import DeadlineWatch
@@ -278,6 +278,19 @@ class Executive:
             assert world is not None
         return world
 
+    def begin_plan(self) -> None:
+        """Number the next plan: one after this planner's last, and after any plan of this episode the
+        bridge reports a command of.
+
+        A planner restarted in the middle of an episode starts counting again, and its ids (commands,
+        stops, motion requests) would be the dead planner's. The bridge repeats its latest feedback in every
+        state, so a planner killed right after step 1 succeeded would hear "p0/s0 succeeded" again and take
+        it for the success of its own first command, p0/s0, before that had run. The dead planner's plans
+        are numbered on from the bridge's own report, so the numbering still depends only on inputs.
+        """
+        heard = [plan_of(c, self.episode_id) for c in self.inputs.bridge_commands]
+        self.plan_id = max([self.plan_id, *(n for n in heard if n is not None)]) + 1
+
     def _plan_and_execute(self, cause: str) -> Ending:
         world = self._world_to_plan_from()
         self.inputs.drain_events()
@@ -292,7 +305,7 @@ class Executive:
         missing = sorted(set(self._goal_objects()) - {o.name for o in scene.objects})
         if missing:
             return EpisodeEnd("infeasible", f"goal object(s) no longer in the world: {', '.join(missing)}")
-        self.plan_id += 1
+        self.begin_plan()
         self.watch = PlanWatch(planned_at={o.name: o.pose.position for o in world.objects})
         self.status("planning", reason=cause)
         seed = self.seed + 1000 * self.plan_id

@@ -186,3 +186,35 @@ def test_a_stop_nobody_answers_does_not_hold_the_replan_past_effect_s() -> None:
     threading.Thread(target=lambda: (ex._service_lost("bridge", STEP), done.set()), daemon=True).start()
     assert done.wait(5.0), "the replan waited past effect_s for a stop's feedback that never came"
     assert ex._world_to_plan_from().revision == 7
+
+
+def bridge_state(command_id: str, last: m.RobotFeedback | None) -> m.RobotState:
+    state = m.RobotState(base=m.BaseState(1.0, 1.0, 0.0), arm=m.ArmState(), command_id=command_id,
+                         last_feedback=last)
+    state.header = m.Header(sender="bridge", seq=1, stamp_ns=last.header.stamp_ns if last else 1)
+    return state
+
+
+def test_a_restarted_planner_numbers_its_plans_after_the_dead_planners() -> None:
+    """Killed right after step 1 succeeded: the bridge repeats "p0/s0 succeeded" in every state."""
+    ex, _ = executive()
+    dead = f"{ex.episode_id}/p0/s0"
+    ex.inputs.on_robot_state(bridge_state("", feedback(dead, "succeeded", 10)))
+    ex.begin_plan()
+    assert ex.plan_id == 1 and ex.ids.command(0) != dead
+    # the dead planner's repeated success is not the success of this planner's first command
+    threading.Timer(0.2, ex.inputs.on_feedback, args=(feedback(ex.ids.command(0), "succeeded", 99),)).start()
+    assert ex.await_command(ex.ids.command(0), 0, STEP, ex.inputs.loss_counts()) == 99
+
+
+def test_plans_are_numbered_from_0_and_on_whatever_the_bridge_ran_before() -> None:
+    ex, _ = executive()
+    ex.inputs.on_robot_state(bridge_state("other-episode/p7/s1", feedback("other-episode/stop7", "succeeded", 5)))
+    ex.begin_plan()
+    assert ex.plan_id == 0, "another episode's commands do not count"
+    ex.inputs.on_robot_state(bridge_state(ex.ids.command(2), feedback(ex.ids.command(1), "succeeded", 6)))
+    ex.begin_plan()
+    assert ex.plan_id == 1, "this planner's own plan is counted once"
+    ex.inputs.on_robot_state(bridge_state("", feedback(f"{ex.episode_id}/stop4", "succeeded", 7)))
+    ex.begin_plan()
+    assert ex.plan_id == 5
