@@ -204,8 +204,11 @@ class Executive:
         the step meanwhile, and the replan, 20 ms of sim time after the stop, was made from the last world
         state heard before the outage, 25 s older, taken mid-drive (its frames behind its arm: the ladle
         0.22 m from the gripper). Every move of the ladle was infeasible from there, and the episode ended
-        infeasible with the ladle already in the pot. Without the stop's answer within effect_s, or such a
-        state within catch_up_s, the latest state is planned from, as before.
+        infeasible with the ladle already in the pot. The same holds, by seconds, for a stop because the
+        world changed during a step: at --speed 0 mocap's frames trail the bridge, and the replan of
+        test_ladle_moved_at_full_speed started its drive where the robot had been 3 s of sim time before it
+        stopped. Without the stop's answer within effect_s, or such a state within catch_up_s, the latest
+        state is planned from.
         """
         command_id = self._stop_robot()
         deadline = time.monotonic() + self.t.effect_s
@@ -432,7 +435,7 @@ class Executive:
                 waited += FEEDBACK_POLL_S
                 changed = self.world_change(index, during=True)
                 if changed:
-                    self._stop_robot()
+                    self._stop_and_wait_at_rest()
                     return Replan(f"{changed} (during '{step}')")
                 continue
             if fb.command_id != command_id:
@@ -443,6 +446,8 @@ class Executive:
             if fb.status == "succeeded":
                 return fb.header.stamp_ns
             if fb.status in ("refused", "failed", "stopped"):
+                # planned from where the robot came to rest, not from frames of before (as after a success)
+                self.inputs.wait_world(self.t.catch_up_s, made_after(fb.header.stamp_ns))
                 return Replan(f"step '{step}' {fb.status}: {fb.reason}")
         return EpisodeEnd("failed", f"no result for '{step}' within {self.t.step_s:.0f} s")
 

@@ -218,3 +218,59 @@ def test_plans_are_numbered_from_0_and_on_whatever_the_bridge_ran_before() -> No
     ex.inputs.on_robot_state(bridge_state("", feedback(f"{ex.episode_id}/stop4", "succeeded", 7)))
     ex.begin_plan()
     assert ex.plan_id == 5
+
+
+def catching_up(revision: int) -> tuple[m.WorldState, m.WorldState]:
+    """Mocap catching up after the robot came to rest at 1000: a state whose frames are still from before
+    (990), then one whose frames and robot state are both from after."""
+    frames_late = world_at(revision, [], stamp_ns=990)
+    frames_late.robot_stamp_ns = 1005
+    at_rest = world_at(revision + 1, [], stamp_ns=1010)
+    at_rest.robot_stamp_ns = 1005
+    return frames_late, at_rest
+
+
+def test_a_replan_for_a_world_changed_during_a_step_waits_for_a_world_from_after_the_stop() -> None:
+    """At --speed 0 mocap's frames trail the bridge by seconds of sim time: planned from the latest state
+    after the stop, the next drive started where the robot had been 3 s before it stopped
+    (test_ladle_moved_at_full_speed's log)."""
+    ex, bus = executive()
+    start = world_at(6, [], stamp_ns=50)
+    ex.inputs.on_world_state(start)
+    ex.watch.planned_at = {o.name: o.pose.position for o in start.objects}
+    moved = world_at(7, [], stamp_ns=100)
+    pot = next(o for o in moved.objects if o.name == "pot")
+    pot.pose = m.Pose(position=(pot.pose.position[0] + 0.3, *pot.pose.position[1:]))
+    frames_late, at_rest = catching_up(8)
+    for world in (frames_late, at_rest):
+        world.objects = moved.objects
+
+    def bridge(cmd: m.RobotCommand) -> None:
+        if cmd.kind == "stop":
+            for status in ("accepted", "succeeded"):
+                ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
+            threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
+            threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
+
+    bus.subscribe(m.ROBOT_COMMAND, bridge)
+    threading.Timer(0.1, ex.inputs.on_world_state, args=(moved,)).start()
+    ended = ex.await_command("c1", 0, STEP, ex.inputs.loss_counts())
+    assert isinstance(ended, Replan) and "moved pot" in ended.cause, ended
+    assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"]
+    assert ex._world_to_plan_from().revision == at_rest.revision
+
+
+def test_a_replan_for_a_failed_step_waits_for_a_world_from_after_the_failure() -> None:
+    ex, _ = executive()
+    ex.inputs.on_world_state(world_at(6, [], stamp_ns=100))
+    frames_late, at_rest = catching_up(7)
+
+    def fail() -> None:
+        ex.inputs.on_feedback(feedback("c1", "failed", 1000))
+        threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
+        threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
+
+    threading.Timer(0.1, fail).start()
+    ended = ex.await_command("c1", 0, STEP, ex.inputs.loss_counts())
+    assert isinstance(ended, Replan) and "failed" in ended.cause
+    assert ex._world_to_plan_from().revision == at_rest.revision
