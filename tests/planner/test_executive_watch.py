@@ -151,6 +151,28 @@ def test_a_replan_does_not_wait_past_effect_s_for_a_revision_a_restarted_mocap_n
     assert done.wait(5.0), "the next replan waited again for revision 41"
 
 
+def catching_up(revision: int) -> tuple[m.WorldState, m.WorldState]:
+    """Mocap catching up after the robot came to rest at 1000: a state whose frames are still from before
+    (990), then one whose frames and robot state are both from after."""
+    frames_late = world_at(revision, [], stamp_ns=990)
+    frames_late.robot_stamp_ns = 1005
+    at_rest = world_at(revision + 1, [], stamp_ns=1010)
+    at_rest.robot_stamp_ns = 1005
+    return frames_late, at_rest
+
+
+
+def stops_then_catches_up(ex: Executive, bus: FakeBus, *states: m.WorldState) -> None:
+    """A bridge that stops at once (feedback stamped 1000), then mocap's ``states`` 0.1 s apart."""
+    def bridge(cmd: m.RobotCommand) -> None:
+        if cmd.kind == "stop":
+            for status in ("accepted", "succeeded"):
+                ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
+            for i, state in enumerate(states):
+                threading.Timer(0.1 + 0.2 * i, ex.inputs.on_world_state, args=(state,)).start()
+
+    bus.subscribe(m.ROBOT_COMMAND, bridge)
+
 def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_stop() -> None:
     """After an outage the planner's latest world state can be from before it (a router restart in a stress run:
     the replan used a state 25 s old, every move of the ladle infeasible). The replan must wait for the stop's
@@ -159,23 +181,12 @@ def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_sto
     mixed = world_at(7, [], stamp_ns=100)
     mixed.robot_stamp_ns = 900  # from before the outage
     ex.inputs.on_world_state(mixed)
-    at_rest = world_at(8, [], stamp_ns=1010)
-    at_rest.robot_stamp_ns = 1005
-    frames_late = world_at(9, [], stamp_ns=990)  # newer than the mixed one, but its frames predate the stop
-    frames_late.robot_stamp_ns = 1005
-
-    def bridge(cmd: m.RobotCommand) -> None:  # answers the stop, then mocap catches up in two states
-        if cmd.kind == "stop":
-            for status in ("accepted", "succeeded"):
-                ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
-            threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
-            threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
-
-    bus.subscribe(m.ROBOT_COMMAND, bridge)
+    frames_late, at_rest = catching_up(8)  # the first newer than the mixed one, but its frames predate the stop
+    stops_then_catches_up(ex, bus, frames_late, at_rest)
     ended = ex._service_lost("bridge", STEP)
     assert isinstance(ended, Replan) and "bridge lost during" in ended.cause
     assert [c.kind for c in bus.of(m.ROBOT_COMMAND)] == ["stop"]
-    assert ex._world_to_plan_from().revision == 8
+    assert ex._world_to_plan_from().revision == at_rest.revision
 
 
 def test_a_stop_nobody_answers_does_not_hold_the_replan_past_effect_s() -> None:
@@ -220,16 +231,6 @@ def test_plans_are_numbered_from_0_and_on_whatever_the_bridge_ran_before() -> No
     assert ex.plan_id == 5
 
 
-def catching_up(revision: int) -> tuple[m.WorldState, m.WorldState]:
-    """Mocap catching up after the robot came to rest at 1000: a state whose frames are still from before
-    (990), then one whose frames and robot state are both from after."""
-    frames_late = world_at(revision, [], stamp_ns=990)
-    frames_late.robot_stamp_ns = 1005
-    at_rest = world_at(revision + 1, [], stamp_ns=1010)
-    at_rest.robot_stamp_ns = 1005
-    return frames_late, at_rest
-
-
 def test_a_replan_for_a_world_changed_during_a_step_waits_for_a_world_from_after_the_stop() -> None:
     """At --speed 0 mocap's frames trail the bridge by seconds of sim time: planned from the latest state
     after the stop, the next drive started where the robot had been 3 s before it stopped
@@ -244,15 +245,7 @@ def test_a_replan_for_a_world_changed_during_a_step_waits_for_a_world_from_after
     frames_late, at_rest = catching_up(8)
     for world in (frames_late, at_rest):
         world.objects = moved.objects
-
-    def bridge(cmd: m.RobotCommand) -> None:
-        if cmd.kind == "stop":
-            for status in ("accepted", "succeeded"):
-                ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
-            threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
-            threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
-
-    bus.subscribe(m.ROBOT_COMMAND, bridge)
+    stops_then_catches_up(ex, bus, frames_late, at_rest)
     threading.Timer(0.1, ex.inputs.on_world_state, args=(moved,)).start()
     ended = ex.await_command("c1", 0, STEP, ex.inputs.loss_counts())
     assert isinstance(ended, Replan) and "moved pot" in ended.cause, ended
