@@ -103,7 +103,8 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
         # (services.mocap.pipeline.MocapPipeline.set_scene): no state without the robot after one with it
         stamps = [m.decode(x.data, m.WorldState).robot_stamp_ns for x in read_messages(log)
                   if x.topic == m.WORLD_STATE.key]
-        assert 0 not in stamps[stamps.index(next(s for s in stamps if s)):], "a world state forgot the robot"
+        first = next(i for i, stamp in enumerate(stamps) if stamp)
+        assert 0 not in stamps[first:], "a world state forgot the robot"
     if service == "motion":
         # the executive cannot re-check a changing world without motion: the robot waits at rest
         assert any(f.status == "stopped" and f.command_id == STEP3 for f in feedback), (
