@@ -161,7 +161,6 @@ def catching_up(revision: int) -> tuple[m.WorldState, m.WorldState]:
     return frames_late, at_rest
 
 
-
 def stops_then_catches_up(ex: Executive, bus: FakeBus, *states: m.WorldState) -> None:
     """A bridge that stops at once (feedback stamped 1000), then mocap's ``states`` 0.1 s apart."""
     def bridge(cmd: m.RobotCommand) -> None:
@@ -172,6 +171,7 @@ def stops_then_catches_up(ex: Executive, bus: FakeBus, *states: m.WorldState) ->
                 threading.Timer(0.1 + 0.2 * i, ex.inputs.on_world_state, args=(state,)).start()
 
     bus.subscribe(m.ROBOT_COMMAND, bridge)
+
 
 def test_after_a_service_is_back_the_replan_waits_for_a_world_from_after_the_stop() -> None:
     """After an outage the planner's latest world state can be from before it (a router restart in a stress run:
