@@ -206,9 +206,11 @@ def quat_from_yaw(yaw: float) -> Quat:
 def yaw_of(q: Sequence[float]) -> float:
     """The heading of an orientation: the angle its x axis makes with world x, seen from above (rad)."""
     (r00, r01, r02), (r10, r11, r12), _ = _matrix_rows(_unit(q))
-    # the matrix's first column, summed as the product with (1, 0, 0) is: the zero terms keep a zero's sign
-    # as that product does (atan2 tells -0.0 from 0.0), without numpy for one heading per 240 Hz frame
-    return math.atan2(r10 + r11 * 0.0 + r12 * 0.0, r00 + r01 * 0.0 + r02 * 0.0)
+    # the matrix's first column, summed as the product with (1, 0, 0) is, from a dot product's +0.0 start:
+    # the zero terms and the start give a zero the sign that product gives it (atan2 tells -0.0 from 0.0;
+    # without the start, q = (1, -0, -0, 0.5) gave -0.0 where scipy gives 0.0), without numpy for one
+    # heading per 240 Hz frame
+    return math.atan2(0.0 + r10 + r11 * 0.0 + r12 * 0.0, 0.0 + r00 + r01 * 0.0 + r02 * 0.0)
 
 
 def rotation_matrix(q: Sequence[float]) -> np.ndarray:

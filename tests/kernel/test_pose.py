@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
@@ -47,6 +47,7 @@ def test_transform_point_and_to_local_are_scipys(q, point):
 
 @settings(max_examples=examples(400), deadline=None)
 @given(quats)
+@example((1.0, -0.0, -0.0, 0.5))  # CI, 2026-12-18: yaw_of gave -0.0, scipy 0.0
 def test_matrix_yaw_of_and_canonical_form_are_scipys(q):
     rotation = Rotation.from_quat(q)
     assert same(p.rotation_matrix(q), rotation.as_matrix())
