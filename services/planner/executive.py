@@ -291,8 +291,10 @@ class Executive:
         it for the success of its own first command, p0/s0, before that had run. The dead planner's plans
         are numbered on from the bridge's own report, so the numbering still depends only on inputs.
         """
-        heard = [plan_of(c, self.episode_id) for c in self.inputs.bridge_commands]
-        self.plan_id = max([self.plan_id, *(n for n in heard if n is not None)]) + 1
+        state = self.inputs.robot_state
+        ids = [state.command_id, state.last_feedback.command_id if state.last_feedback else ""] if state else []
+        heard = [n for n in (plan_of(c, self.episode_id) for c in ids) if n is not None]
+        self.plan_id = max([self.plan_id, *heard]) + 1
 
     def _plan_and_execute(self, cause: str) -> Ending:
         world = self._world_to_plan_from()
@@ -458,6 +460,8 @@ class Executive:
         if not self.inputs.wait_alive(service, self.t.services_s):
             return EpisodeEnd("failed", f"{service} went away during '{step}' and was not back within "
                               f"{self.t.services_s:.0f} s")
+        # a second stop, now that the service is back: the first (or the bridge's own) may have been lost with
+        # the router, and only an answered stop says from which world state the robot is at rest
         self._stop_and_wait_at_rest()
         return Replan(f"{service} lost during '{step}'; it is back")
 

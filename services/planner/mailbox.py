@@ -39,8 +39,8 @@ class Mailbox:
         """Liveliness of every service by name, from its health token (a step watches WATCHED_SERVICES)."""
         self._losses: dict[str, int] = {}
         self._repeated: tuple[str, str] | None = None
-        self.bridge_commands: tuple[str, ...] = ()
-        """The ids of the command the bridge runs and of its latest feedback, from its latest state."""
+        self.robot_state: m.RobotState | None = None
+        """The bridge's latest state (what it runs, its latest feedback)."""
         self.collisions = 0
         """Collisions the simulator reported (tamp/sim/collision); the episode status carries the count."""
         self.closed = False
@@ -126,7 +126,7 @@ class Mailbox:
     def on_robot_state(self, msg: m.RobotState) -> None:
         """The bridge repeats its latest feedback in every state: recovers one lost in a network outage."""
         last = msg.last_feedback
-        self.bridge_commands = (msg.command_id, last.command_id if last is not None else "")
+        self.robot_state = msg
         if last is not None and last.status in TERMINAL_FEEDBACK:
             key = (last.command_id, last.status)
             if key != self._repeated:
