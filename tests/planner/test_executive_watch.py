@@ -161,14 +161,19 @@ def catching_up(revision: int) -> tuple[m.WorldState, m.WorldState]:
     return frames_late, at_rest
 
 
+def catches_up_later(ex: Executive, states: tuple[m.WorldState, ...]) -> None:
+    """Mocap's ``states`` reach the executive 0.1 s from now, 0.2 s apart."""
+    for i, state in enumerate(states):
+        threading.Timer(0.1 + 0.2 * i, ex.inputs.on_world_state, args=(state,)).start()
+
+
 def stops_then_catches_up(ex: Executive, bus: FakeBus, *states: m.WorldState) -> None:
-    """A bridge that stops at once (feedback stamped 1000), then mocap's ``states`` 0.1 s apart."""
+    """A bridge that stops at once (feedback stamped 1000), then mocap's ``states`` later."""
     def bridge(cmd: m.RobotCommand) -> None:
         if cmd.kind == "stop":
             for status in ("accepted", "succeeded"):
                 ex.inputs.on_feedback(feedback(cmd.command_id, status, 1000))
-            for i, state in enumerate(states):
-                threading.Timer(0.1 + 0.2 * i, ex.inputs.on_world_state, args=(state,)).start()
+            catches_up_later(ex, states)
 
     bus.subscribe(m.ROBOT_COMMAND, bridge)
 
@@ -260,8 +265,7 @@ def test_a_replan_for_a_failed_step_waits_for_a_world_from_after_the_failure() -
 
     def fail() -> None:
         ex.inputs.on_feedback(feedback("c1", "failed", 1000))
-        threading.Timer(0.1, ex.inputs.on_world_state, args=(frames_late,)).start()
-        threading.Timer(0.3, ex.inputs.on_world_state, args=(at_rest,)).start()
+        catches_up_later(ex, (frames_late, at_rest))
 
     threading.Timer(0.1, fail).start()
     ended = ex.await_command("c1", 0, STEP, ex.inputs.loss_counts())
