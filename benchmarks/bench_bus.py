@@ -1,4 +1,5 @@
-"""One-way bus latency between two processes: the typed Bus against raw zenoh-python.
+"""One-way bus latency between two processes: the typed Bus against raw zenoh-python; a subscriber's CPU
+per message for puts sent one at a time and in bursts (Bus.batch).
 
 Method: ping-pong through a local router. The main process sends a small
 message, an echo process (another OS process) sends it back, and one-way
@@ -7,6 +8,11 @@ once with raw ``session.put``/``declare_subscriber`` on bytes and once with the
 project's typed :class:`services.bus.session.Bus` (header, JSON encoding,
 validation on receive), so the ratio is measured side by side.
 
+The bursts: a subscriber process counts messages and reports the CPU it spent on them. The main
+process sends the same messages at the same rate (the bridge's 3 per tick, about 700 ticks a
+second at --speed 0, are of this order) twice: one put at a time, then five at a time inside a
+Bus.batch block. The ratio is the second's CPU per message over the first's.
+
     python benchmarks/bench_bus.py [--n 2000] [--json PATH]
 """
 
@@ -14,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import queue
+import resource
 import statistics
 import subprocess
 import sys
@@ -97,6 +104,62 @@ def measure(kind: str, endpoint: str, n: int) -> list[float]:
         proc.wait(10)
 
 
+BURST = "tamp/bench/burst"
+BURST_TOPIC = m.Topic(BURST, m.LogRecord)
+BURST_SIZE = 5
+BURST_RATE_HZ = 2500.0
+"""Messages a second, the same whether sent singly or in bursts."""
+
+
+def count(endpoint: str, n: int) -> None:
+    """The far end of the burst measurement: print the CPU seconds spent from the first message to the n-th."""
+    bus = Bus("bench-count", build_config(BusOptions(connect=[endpoint])))
+    done = threading.Event()
+    seen = [0]
+    start: list[float] = []
+
+    def on_msg(_msg: m.LogRecord) -> None:
+        if not start:
+            usage = resource.getrusage(resource.RUSAGE_SELF)
+            start.append(usage.ru_utime + usage.ru_stime)
+        seen[0] += 1
+        if seen[0] == n:
+            done.set()
+
+    bus.subscribe(BURST_TOPIC, on_msg)
+    bus.declare_health()
+    print("ready", flush=True)
+    if done.wait(120):
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        print(f"{usage.ru_utime + usage.ru_stime - start[0]:.6f}", flush=True)
+    bus.close()
+
+
+def burst_cpu(endpoint: str, n: int, size: int) -> float:
+    """A subscriber process's CPU seconds per message for n messages sent ``size`` at a time."""
+    proc = subprocess.Popen([sys.executable, __file__, "--count", str(n), "--connect", endpoint],
+                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        with Bus("bench-burst", build_config(BusOptions(connect=[endpoint]))) as bus:
+            if bus.wait_for_services({"bench-count"}, timeout_s=10):
+                raise RuntimeError("the counting process did not come up")
+            time.sleep(0.3)  # its subscription reaches the router
+            period = size / BURST_RATE_HZ
+            due = time.monotonic()
+            for _ in range(n // size):
+                with bus.batch():
+                    for _ in range(size):
+                        bus.publish(BURST_TOPIC, m.LogRecord(level="info", text="x" * 200))
+                due += period
+                time.sleep(max(0.0, due - time.monotonic()))
+            out, _ = proc.communicate(timeout=60)
+        return float(out.strip()) / n
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
 def percentile(data: list[float], q: float) -> float:
     return statistics.quantiles(data, n=100)[int(q) - 1]
 
@@ -112,6 +175,8 @@ def run(quick: bool = False) -> list[dict]:
     try:
         raw = measure("raw", endpoint, n)
         typed = measure("bus", endpoint, n)
+        single = burst_cpu(endpoint, 5 * n, 1)
+        bursts = burst_cpu(endpoint, 5 * n, BURST_SIZE)
     finally:
         stop.set()
     rows = []
@@ -120,6 +185,9 @@ def run(quick: bool = False) -> list[dict]:
         rows.append({"name": f"bus one-way latency {label}", "value": round(v, 1), "unit": "us",
                      "baseline": round(b, 1), "baseline_name": "raw zenoh-python", "ratio": round(v / b, 2),
                      "target": "ratio <= 1.5" if q == 50 else ""})
+    rows.append({"name": f"subscriber CPU per message, bursts of {BURST_SIZE}", "value": round(bursts * 1e6, 1),
+                 "unit": "us", "baseline": round(single * 1e6, 1), "baseline_name": "one put at a time",
+                 "ratio": round(bursts / single, 2), "target": "ratio < 1"})
     return rows
 
 
@@ -127,10 +195,14 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--echo", choices=("raw", "bus"), help=argparse.SUPPRESS)
     parser.add_argument("--connect", help=argparse.SUPPRESS)
+    parser.add_argument("--count", type=int, help=argparse.SUPPRESS)
     standalone_arguments(parser, "fewer messages")
     args = parser.parse_args()
     if args.echo:
         echo(args.echo, args.connect)
+        return 0
+    if args.count:
+        count(args.connect, args.count)
         return 0
     report("bus", run(args.quick), args.json)
     return 0

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections import defaultdict
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from services.bus.clock import ManualClock
@@ -18,8 +21,11 @@ class FakeBus:
         self.sent: list[tuple[str, m.Message]] = []
         self.raw: list[tuple[str, bytes]] = []
         self.logs: list[tuple[str, str]] = []
+        self.bursts: list[list[str]] = []
+        """The keys each Bus.batch block sent, in order, one list per block."""
         self._subs: dict[str, list] = defaultdict(list)
         self._seq: dict[str, int] = defaultdict(int)
+        self._held = threading.local()
 
     def publish(self, topic: m.Topic, msg: m.Message, *, key: str | None = None,
                 stamp_ns: int | None = None) -> m.Message:
@@ -29,10 +35,37 @@ class FakeBus:
         self._seq[key] += 1
         # round-trip through the wire form so tests catch unserialisable messages
         msg = m.decode(m.encode(msg), type(msg))
+        self._deliver(lambda: self._send(key, topic, msg))
+        return msg
+
+    def _send(self, key: str, topic: m.Topic, msg: m.Message) -> None:
         self.sent.append((key, msg))
         for cb in list(self._subs.get(topic.key, [])):
             cb(msg)
-        return msg
+
+    def _deliver(self, send: Callable[[], None]) -> None:
+        held = getattr(self._held, "sends", None)
+        if held is None:
+            send()
+        else:
+            held.append(send)
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Bus.batch: this thread's puts inside the block are sent (recorded, delivered) at its end."""
+        if getattr(self._held, "sends", None) is not None:
+            yield
+            return
+        sends: list[Callable[[], None]] = []
+        self._held.sends = sends
+        before = len(self.sent), len(self.raw)
+        try:
+            yield
+        finally:
+            self._held.sends = None
+            for send in sends:
+                send()
+            self.bursts.append([k for k, _ in self.sent[before[0]:]] + [k for k, _ in self.raw[before[1]:]])
 
     def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
                     stamp_ns: int | None = None) -> m.Header:
@@ -40,7 +73,7 @@ class FakeBus:
         header = m.Header(sender=self.service, seq=self._seq[key],
                           stamp_ns=self.clock.now_ns() if stamp_ns is None else stamp_ns)
         self._seq[key] += 1
-        self.raw.append((key, payload))
+        self._deliver(lambda: self.raw.append((key, payload)))
         return header
 
     def subscribe(self, topic: m.Topic, callback, *, key: str | None = None) -> None:

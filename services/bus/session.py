@@ -9,10 +9,11 @@ counted too, so a service never dies of someone else's input.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import msgspec
@@ -92,6 +93,8 @@ class Bus:
         """Puts under way: close() waits for them (a publisher undeclared during its put raised "Already
         borrowed" from the binding, and the service exited with a traceback)."""
         self._latest = LatestSamples(self.session)
+        self._batches = threading.local()
+        """Per thread: the puts held by an open :meth:`batch` block (absent or None: put at once)."""
 
     # -- publishing ---------------------------------------------------------
 
@@ -121,16 +124,58 @@ class Bus:
         key = key or topic.key
         header = self.next_header(key, stamp_ns)
         msg.header = header
-        payload, attachment = m.encode(msg), attachment_for(header)
-        if not self._begin_put(key):
-            return msg
+        self._put(key, lambda: self._publisher(key, topic.reliable), m.encode(msg), attachment_for(header),
+                  latest=topic.latest)
+        return msg
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Puts this thread makes inside the block go out at its end, back to back, in the order made.
+
+        Why: a put costs each process it passes through (this one, the router, every subscriber) a
+        wake-up of its network and callback threads, and at the bridge's and mocap's rates the wake-ups,
+        not the bytes, were most of that cost. Puts made microseconds apart share a Zenoh batch and a
+        wake-up: in benchmarks/bench_bus.py a subscriber spends several times less CPU per message on
+        bursts of five than on the same messages one at a time. The bridge's tick (clock, robot state,
+        truth) and mocap's output for one truth sample are such bursts, but the work between their puts
+        spread them out. Held, they cut a demo-1 episode's CPU by about a tenth (mocap, the recorder and the
+        router spend less; measured with /proc over six runs of each, alternating).
+
+        Headers, sequence numbers and stamps are given when publish() is called, as without the block.
+        Other threads' puts go out at once, so a key that two threads publish on keeps its order only if
+        both publish under one lock that the block is inside of (the bridge's and mocap's are). A block
+        opened inside another belongs to the outer one.
+        """
+        if getattr(self._batches, "puts", None) is not None:
+            yield
+            return
+        held: list[tuple[str, Callable[[], zenoh.Publisher], bytes, bytes, bool]] = []
+        self._batches.puts = held
         try:
-            self._publisher(key, topic.reliable).put(payload, attachment=attachment)
-            if topic.latest:  # answered to a late joiner's get (services.bus.latest)
+            yield
+        finally:
+            self._batches.puts = None
+            for put in held:
+                self._send(*put)
+
+    def _put(self, key: str, publisher: Callable[[], zenoh.Publisher], payload: bytes, attachment: bytes, *,
+             latest: bool = False) -> None:
+        held = getattr(self._batches, "puts", None)
+        if held is not None:
+            held.append((key, publisher, payload, attachment, latest))
+        else:
+            self._send(key, publisher, payload, attachment, latest)
+
+    def _send(self, key: str, publisher: Callable[[], zenoh.Publisher], payload: bytes, attachment: bytes,
+              latest: bool) -> None:
+        if not self._begin_put(key):
+            return
+        try:
+            publisher().put(payload, attachment=attachment)
+            if latest:  # answered to a late joiner's get (services.bus.latest)
                 self._latest.keep(key, payload, attachment, str(zenoh.Encoding.APPLICATION_JSON))
         finally:
             self._end_put()
-        return msg
 
     def _begin_put(self, key: str) -> bool:
         """Count a put as under way; False (and a drop counted on ``closed/<key>``) once the bus is closing."""
@@ -151,17 +196,16 @@ class Bus:
                     stamp_ns: int | None = None) -> m.Header:
         """Put an already-encoded payload (e.g. Foxglove protobuf) with a header attachment."""
         header = self.next_header(key, stamp_ns)
-        if not self._begin_put(key):
-            return header
-        try:
+
+        def publisher() -> zenoh.Publisher:
             pub = self._publishers.get(key)
             if pub is None:
                 pub = self._publishers[key] = self.session.declare_publisher(
                     key, congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE, encoding=zenoh.Encoding(encoding))
-            pub.put(payload, attachment=attachment_for(header))
-        finally:
-            self._end_put()
+            return pub
+
+        self._put(key, publisher, payload, attachment_for(header))
         return header
 
     def log(self, level: str, text: str) -> None:

@@ -79,27 +79,38 @@ class MocapPipeline:
     def on_frame(self, frame: Frame) -> None:
         """A frame from the source."""
         with self._lock:
-            good = self.filter.accept(frame)
-            if good is None:
-                return
-            self.bus.publish(m.MOCAP_FRAME, good.to_message(), stamp_ns=good.stamp_ns)
-            self.frames_published += 1
-            self._publish_viz(good)
-            if self.estimator is not None:
-                self._publish(self.estimator.on_frame(good))
+            self._frame(frame)
 
     def on_sim_output(self, frames: list[Frame], contents: ContentsObservation | None) -> None:
-        """What SimMocap.push made of one truth sample: its frames in order, then its contents."""
-        for frame in frames:
-            self.on_frame(frame)
-        if contents is not None:
-            self.on_contents(contents)
+        """What SimMocap.push made of one truth sample: its frames in order, then its contents.
+
+        All it publishes (the ~5 frames of a 50 Hz truth sample, their world states, events and viewer
+        poses) goes out as one burst (services.bus.session.Bus.batch), which costs this process, the
+        router and the recorder one wake-up instead of one per message. The lock is held until the
+        burst is sent: a robot state handled meanwhile on another thread publishes world states too,
+        and its sequence numbers come after the burst's, so it must not go out before them.
+        """
+        with self._lock, self.bus.batch():
+            for frame in frames:
+                self._frame(frame)
+            if contents is not None and self.estimator is not None:
+                self._publish(self.estimator.on_contents(contents))
 
     def on_contents(self, obs: ContentsObservation) -> None:
         """A contents observation from the source (sim)."""
         with self._lock:
             if self.estimator is not None:
                 self._publish(self.estimator.on_contents(obs))
+
+    def _frame(self, frame: Frame) -> None:
+        good = self.filter.accept(frame)
+        if good is None:
+            return
+        self.bus.publish(m.MOCAP_FRAME, good.to_message(), stamp_ns=good.stamp_ns)
+        self.frames_published += 1
+        self._publish_viz(good)
+        if self.estimator is not None:
+            self._publish(self.estimator.on_frame(good))
 
     def on_robot_state(self, msg: m.RobotState) -> None:
         """The robot bridge's state (held object, arm)."""

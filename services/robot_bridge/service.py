@@ -141,18 +141,19 @@ class BridgeService:
                     self.bus.log("info", sim.apply_event(event))
                     self._changed = True
             self.backend.step(dt_s)
-            self._log_readiness()
-            self._publish_collisions()
-            self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
-            status = self.backend.state()
-            self.bus.publish(m.ROBOT_STATE, m.RobotState(
-                base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
-                moving=status.moving, command_id=status.command_id,
-                last_feedback=getattr(self, "_last_feedback", None)))
-            if sim is not None:
-                robot, bodies = sim.truth()
-                self.bus.publish(m.SIM_TRUTH, m.SimTruth(robot=robot, bodies=bodies))
-            self._publish_outcomes()
+            with self.bus.batch():  # one burst per tick, sent under the lock: see Bus.batch
+                self._log_readiness()
+                self._publish_collisions()
+                self.bus.publish(m.SIM_CLOCK, m.SimClock(sim_time_ns=now_ns, speed=self.speed))
+                status = self.backend.state()
+                self.bus.publish(m.ROBOT_STATE, m.RobotState(
+                    base=status.base, arm=status.arm, held=status.held, held_loc=status.held_loc,
+                    moving=status.moving, command_id=status.command_id,
+                    last_feedback=getattr(self, "_last_feedback", None)))
+                if sim is not None:
+                    robot, bodies = sim.truth()
+                    self.bus.publish(m.SIM_TRUTH, m.SimTruth(robot=robot, bodies=bodies))
+                self._publish_outcomes()
             self._checkpoint()
 
     # -- surviving a restart ----------------------------------------------------------

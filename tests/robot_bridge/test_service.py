@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import msgspec
 
 from services.bus.clock import ManualClock
@@ -185,3 +187,29 @@ def test_a_robot_that_is_not_ready_refuses_every_command_with_the_reason_until_i
         assert (bus.of(m.ROBOT_FEEDBACK)[-1].command_id, bus.of(m.ROBOT_FEEDBACK)[-1].status) == ("c2", "accepted")
     finally:
         rig.close()
+
+
+def test_a_tick_goes_out_as_one_burst_clock_state_truth_under_the_lock():
+    """services.bus.session.Bus.batch: one wake-up downstream per tick; sent before the lock is let go, so a
+    command's feedback (published under the same lock) cannot overtake the tick's."""
+    service, bus = make_service()
+    send(service, bus, trajectory=m.Trajectory(arm=[(0.5, 0.2)]))
+    free: list[bool] = []
+
+    def try_lock(_msg: m.SimClock) -> None:
+        def probe() -> None:
+            got = service._lock.acquire(blocking=False)
+            free.append(got)
+            if got:
+                service._lock.release()
+
+        thread = threading.Thread(target=probe)
+        thread.start()
+        thread.join(10)
+
+    bus.subscribe(m.SIM_CLOCK, try_lock)
+    before = len(bus.bursts)
+    service.tick(DT_S)
+    [burst] = bus.bursts[before:]
+    assert burst[:3] == [m.SIM_CLOCK.key, m.ROBOT_STATE.key, m.SIM_TRUTH.key], burst
+    assert free == [False], "the lock is held while the tick's burst is sent"
