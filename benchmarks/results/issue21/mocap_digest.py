@@ -6,6 +6,7 @@ every message as the bus would (header: sender, seq, stamp) and hashes topic and
 and the time per frame. Run it with two checkouts on the same logs to show a change kept mocap's outputs.
 """
 
+import contextlib
 import hashlib
 import os
 import sys
@@ -37,6 +38,10 @@ class HashingBus:
     def publish_raw(self, key, payload, *, encoding="", stamp_ns=None):
         self.n += 1
         self.digest.update(key.encode() + payload)
+
+    def batch(self):
+        """Bus.batch (mocap sends a truth sample's output as one burst since 33c6ed7); the digest is the same."""
+        return contextlib.nullcontext()
 
 
 def main(log: str) -> None:
