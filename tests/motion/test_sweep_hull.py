@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import fcl
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st_
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
@@ -27,12 +27,36 @@ def _box_points(size, rpy, aligned: bool) -> np.ndarray:
     return (CORNERS * np.asarray(size)) @ rotation.T + np.array([0.1, -0.05, -0.02])
 
 
-def _vertex_set(points: np.ndarray) -> set[tuple[float, ...]]:
+def _qhull(points: np.ndarray) -> ConvexHull:
     try:
-        hull = ConvexHull(points)
+        return ConvexHull(points)
     except QhullError:
-        hull = ConvexHull(points, qhull_options="QJ")
+        return ConvexHull(points, qhull_options="QJ")
+
+
+def _vertex_set(points: np.ndarray) -> set[tuple[float, ...]]:
+    hull = _qhull(points)
     return {tuple(np.round(points[i], 9)) for i in hull.vertices}
+
+
+ON_SURFACE_M = 1e-9
+"""A vertex one hull has and the other has not must lie this close to the other's faces, or inside."""
+
+
+def _same_hull(ours: np.ndarray, points: np.ndarray) -> None:
+    """The reused hull's vertices are Qhull's vertices of the points, but for points on the surface.
+
+    A box turned by 1e-13 rad has corners that far off the plane of a face. Whether Qhull keeps such a
+    corner as a vertex or merges it into the face depends on the length of the move, so the shape reused
+    from a longer move may lack it (hypothesis found yaw 1.45e-13 rad, CI 2026-12-18). The hulls are then
+    the same to 1e-13 m; a vertex off the surface by more than ON_SURFACE_M is still a failure.
+    """
+    mine, qhull = {tuple(np.round(v, 9)) for v in ours}, _vertex_set(points)
+    for extra, other in ((qhull - mine, ours), (mine - qhull, points)):
+        if extra:
+            faces = _qhull(np.asarray(other)).equations
+            outside = (np.asarray(sorted(extra)) @ faces[:, :3].T + faces[:, 3]).max()
+            assert outside <= ON_SURFACE_M, (sorted(extra), outside)
 
 
 size = st_.tuples(st_.floats(0.01, 0.5), st_.floats(0.01, 0.5), st_.floats(0.01, 0.5))
@@ -43,6 +67,8 @@ length = st_.floats(0.001, 1.0).flatmap(lambda v: st_.sampled_from([v, -v]))
 @settings(max_examples=examples(200), deadline=None)
 @given(size=size, rpy=rpy, aligned=st_.booleans(), axis=st_.integers(0, 2), first=length, second=length,
        probe=st_.tuples(st_.floats(-0.6, 0.6), st_.floats(-1.2, 0.6), st_.floats(-0.6, 0.6)))
+@example(size=(0.25, 0.03125, 0.125), rpy=(0.0, 0.0, 1.4508803206011493e-13), aligned=False, axis=1, first=1.0,
+         second=0.5, probe=(0.0, 0.0, 0.0))
 def test_a_reused_sweep_hull_is_the_hull_of_the_move(size, rpy, aligned, axis, first, second, probe) -> None:
     points = _box_points(size, rpy, aligned)
     carried = Carried("tool", points, np.zeros(3))
@@ -54,7 +80,7 @@ def test_a_reused_sweep_hull_is_the_hull_of_the_move(size, rpy, aligned, axis, f
         stacked = np.vstack([points, points + np.array([round(v, 6) for v in shift])])
         direct = convex_hull(stacked)
         assert hull is not None and direct is not None
-        assert {tuple(np.round(v, 9)) for v in hull.verts} == _vertex_set(stacked)
+        _same_hull(hull.verts, stacked)
         box = fcl.CollisionObject(fcl.Box(0.1, 0.1, 0.1), fcl.Transform(np.eye(3), np.asarray(probe)))
         ours = fcl.collide(fcl.CollisionObject(hull.geom, fcl.Transform()), box, fcl.CollisionRequest(),
                            fcl.CollisionResult())
