@@ -290,7 +290,9 @@ def test_tamp_bridge_check_reports_the_robot_and_exits_0_or_1(emulation, code, s
     lines = proc.stdout.splitlines()
     assert says in lines
     assert lines[-1] == ("ready" if code == 0 else "not ready")
-    assert "stretch_body" in lines[0] and "0.7" in lines[0]
+    # stretch_body's collision child shares stdout and may print first ("Unable to load URDF ... Disabling
+    # collision system.", CI 2026-12-18): the version line is there, not necessarily the first
+    assert any(x.startswith("stretch_body") and "0.7" in x for x in lines[:-1]), lines
     assert "Traceback" not in proc.stdout + proc.stderr
 
 
