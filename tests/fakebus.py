@@ -35,7 +35,7 @@ class FakeBus:
         self._seq[key] += 1
         # round-trip through the wire form so tests catch unserialisable messages
         msg = m.decode(m.encode(msg), type(msg))
-        self._deliver(lambda: self._send(key, topic, msg))
+        self._deliver(key, lambda: self._send(key, topic, msg))
         return msg
 
     def _send(self, key: str, topic: m.Topic, msg: m.Message) -> None:
@@ -43,12 +43,12 @@ class FakeBus:
         for cb in list(self._subs.get(topic.key, [])):
             cb(msg)
 
-    def _deliver(self, send: Callable[[], None]) -> None:
+    def _deliver(self, key: str, send: Callable[[], None]) -> None:
         held = getattr(self._held, "sends", None)
         if held is None:
             send()
         else:
-            held.append(send)
+            held.append((key, send))
 
     @contextlib.contextmanager
     def batch(self) -> Iterator[None]:
@@ -56,16 +56,15 @@ class FakeBus:
         if getattr(self._held, "sends", None) is not None:
             yield
             return
-        sends: list[Callable[[], None]] = []
+        sends: list[tuple[str, Callable[[], None]]] = []
         self._held.sends = sends
-        before = len(self.sent), len(self.raw)
         try:
             yield
         finally:
             self._held.sends = None
-            for send in sends:
+            for _, send in sends:
                 send()
-            self.bursts.append([k for k, _ in self.sent[before[0]:]] + [k for k, _ in self.raw[before[1]:]])
+            self.bursts.append([key for key, _ in sends])
 
     def publish_raw(self, key: str, payload: bytes, *, encoding: str = "application/protobuf",
                     stamp_ns: int | None = None) -> m.Header:
@@ -73,7 +72,7 @@ class FakeBus:
         header = m.Header(sender=self.service, seq=self._seq[key],
                           stamp_ns=self.clock.now_ns() if stamp_ns is None else stamp_ns)
         self._seq[key] += 1
-        self._deliver(lambda: self.raw.append((key, payload)))
+        self._deliver(key, lambda: self.raw.append((key, payload)))
         return header
 
     def subscribe(self, topic: m.Topic, callback, *, key: str | None = None) -> None:
