@@ -98,14 +98,15 @@ class Bus:
 
     # -- publishing ---------------------------------------------------------
 
-    def _publisher(self, key: str, reliable: bool) -> zenoh.Publisher:
+    def _publisher(self, key: str, reliable: bool = True,
+                   encoding: zenoh.Encoding = zenoh.Encoding.APPLICATION_JSON) -> zenoh.Publisher:
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(
                 key,
                 congestion_control=zenoh.CongestionControl.BLOCK if reliable else zenoh.CongestionControl.DROP,
                 reliability=zenoh.Reliability.RELIABLE if reliable else zenoh.Reliability.BEST_EFFORT,
-                encoding=zenoh.Encoding.APPLICATION_JSON,
+                encoding=encoding,
             )
             self._publishers[key] = pub
         return pub
@@ -196,16 +197,8 @@ class Bus:
                     stamp_ns: int | None = None) -> m.Header:
         """Put an already-encoded payload (e.g. Foxglove protobuf) with a header attachment."""
         header = self.next_header(key, stamp_ns)
-
-        def publisher() -> zenoh.Publisher:
-            pub = self._publishers.get(key)
-            if pub is None:
-                pub = self._publishers[key] = self.session.declare_publisher(
-                    key, congestion_control=zenoh.CongestionControl.BLOCK,
-                    reliability=zenoh.Reliability.RELIABLE, encoding=zenoh.Encoding(encoding))
-            return pub
-
-        self._put(key, publisher, payload, attachment_for(header))
+        self._put(key, lambda: self._publisher(key, encoding=zenoh.Encoding(encoding)), payload,
+                  attachment_for(header))
         return header
 
     def log(self, level: str, text: str) -> None:
