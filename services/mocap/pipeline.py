@@ -93,14 +93,17 @@ class MocapPipeline:
         with self._lock, self.bus.batch():
             for frame in frames:
                 self._frame(frame)
-            if contents is not None and self.estimator is not None:
-                self._publish(self.estimator.on_contents(contents))
+            if contents is not None:
+                self._contents(contents)
 
     def on_contents(self, obs: ContentsObservation) -> None:
         """A contents observation from the source (sim)."""
         with self._lock:
-            if self.estimator is not None:
-                self._publish(self.estimator.on_contents(obs))
+            self._contents(obs)
+
+    def _contents(self, obs: ContentsObservation) -> None:
+        if self.estimator is not None:
+            self._publish(self.estimator.on_contents(obs))
 
     def _frame(self, frame: Frame) -> None:
         good = self.filter.accept(frame)
