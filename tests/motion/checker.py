@@ -34,12 +34,19 @@ class OBB:
     axes: np.ndarray  # columns are the box axes
     half: np.ndarray
 
+    def __post_init__(self) -> None:
+        # the quick reject's inputs, as floats: most pairs are far apart, and numpy on 3-vectors cost several
+        # times the arithmetic (the checker was about 5 s of `make test-fast`)
+        self.extent = tuple((np.abs(self.axes) @ self.half).tolist())  # world AABB half sizes
+        self.point = tuple(np.asarray(self.centre, dtype=float).tolist())
+
 
 def overlap(a: OBB, b: OBB, eps: float = 1e-9) -> bool:
     """Separating axis test for two oriented boxes (touching counts as apart)."""
-    ea, eb = np.abs(a.axes) @ a.half, np.abs(b.axes) @ b.half  # world AABB half sizes: a quick reject
-    if np.any(np.abs(b.centre - a.centre) > ea + eb - eps):
-        return False
+    # world AABBs apart: a quick reject (the same float operations numpy did, one axis at a time)
+    for ac, bc, ea, eb in zip(a.point, b.point, a.extent, b.extent, strict=True):
+        if abs(bc - ac) > ea + eb - eps:
+            return False
     axes = [a.axes[:, i] for i in range(3)] + [b.axes[:, j] for j in range(3)]
     for i in range(3):
         for j in range(3):
@@ -317,11 +324,10 @@ def check_reply(reply: m.MotionReply) -> list[str]:
         grip = gripper_world(pose, *drive_cfg)
         rot = base_matrix(pose)
         tools = [OBB(grip + rot @ c, rot @ axes, half) for c, axes, half in held_obbs]
+        rb = robot_boxes(pose, *drive_cfg, aperture)
         for name, parts in obstacles.items():
             for part in parts:
-                if any(overlap(b, part) for b in robot_boxes(pose, *drive_cfg, aperture)) or any(
-                    overlap(t, part) for t in tools
-                ):
+                if any(overlap(b, part) for b in rb) or any(overlap(t, part) for t in tools):
                     problems.append(f"driving at ({pose.x:.2f}, {pose.y:.2f}, {pose.theta:.2f}) hits {name}")
                     return problems
     # the base itself: its disc keeps off every footprint along the path
