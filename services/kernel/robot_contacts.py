@@ -21,7 +21,7 @@ import fcl
 import numpy as np
 
 from services.kernel.solids import Solid
-from services.kernel.stretch_urdf import StretchUrdf, base_matrix, fcl_convex, fcl_transform
+from services.kernel.stretch_urdf import StretchUrdf, base_matrix, fcl_transform
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ class RobotContacts:
         self._owner: dict[int, tuple[str, bool]] = {}  # id(geometry) -> (link or body name, is a body)
         self._links: dict[str, fcl.CollisionObject] = {}
         for link in model.links:
-            geom = fcl_convex(model.hulls[link])
+            geom = model.convex(link)
             self._owner[id(geom)] = (link, False)
             self._links[link] = fcl.CollisionObject(geom, fcl.Transform())
         index = {name: i for i, name in enumerate(model.pose_names)}

@@ -191,7 +191,21 @@ class StretchUrdf:
         self.pose_names: tuple[str, ...] = ("base_link", *self._order)
         self._base_cache: tuple[tuple[float, float, float], np.ndarray] | None = None
         self.hulls: dict[str, LinkHull] = {name: self._hull(name) for name in self.links}
+        self._convex: dict[str, fcl.Convex] = {}
         self._aperture_rad, self._aperture_m = self._aperture_table()
+
+    def convex(self, link: str) -> fcl.Convex:
+        """The FCL geometry of a link's hull, made once per model and shared by every contact check.
+
+        Building one costs FCL about a millisecond (21 links: 27 ms per check set up, as often as a
+        simulator is made). Sharing is safe: FCL only reads a geometry during a query, each
+        fcl.CollisionObject keeps its own transform, and a check that tells parts apart by geometry
+        (services.kernel.robot_contacts) holds each link's once. A race makes two, which is harmless.
+        """
+        geom = self._convex.get(link)
+        if geom is None:
+            geom = self._convex[link] = fcl_convex(self.hulls[link])
+        return geom
 
     # -- the tree ---------------------------------------------------------------------------
 
@@ -314,7 +328,7 @@ class StretchUrdf:
             return np.array([0.0, 1.0]), np.array([0.0, 1.0])
         upper = min(self._limit(name) for name in FINGER_JOINTS)
         angles = np.arange(0.0, upper + 1e-9, APERTURE_TABLE_STEP_RAD)
-        geoms = {name: fcl_convex(self.hulls[name]) for name in (left, right)}
+        geoms = {name: self.convex(name) for name in (left, right)}
         gaps = []
         for angle in angles:
             poses = self._finger_poses(float(angle))
@@ -379,7 +393,7 @@ def fcl_transform(pose: np.ndarray) -> fcl.Transform:
 
 
 def fcl_convex(hull: LinkHull) -> fcl.Convex:
-    """An FCL convex geometry of a link hull (a new object each call: FCL reports contacts by geometry)."""
+    """An FCL convex geometry of a link hull, a new object each call (StretchUrdf.convex keeps one per link)."""
     import fcl
 
     faces = np.column_stack([np.full(len(hull.faces), 3), hull.faces]).ravel()
