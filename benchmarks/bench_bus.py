@@ -13,7 +13,7 @@ process sends the same messages at the same rate (the bridge's 3 per tick, about
 second at --speed 0, are of this order) twice: one put at a time, then five at a time inside a
 Bus.batch block. The ratio is the second's CPU per message over the first's.
 
-    python benchmarks/bench_bus.py [--n 2000] [--json PATH]
+    python benchmarks/bench_bus.py [--quick] [--json PATH]
 """
 
 from __future__ import annotations
@@ -106,6 +106,9 @@ def measure(kind: str, endpoint: str, n: int) -> list[float]:
 
 BURST = "tamp/bench/burst"
 BURST_TOPIC = m.Topic(BURST, m.LogRecord)
+PROBE_TOPIC = m.Topic("tamp/bench/probe", m.LogRecord)
+"""Sent until the counter says it heard one: then its subscriptions are in place on the router."""
+PROBE_PERIOD_S = 0.05
 BURST_SIZE = 5
 BURST_RATE_HZ = 2500.0
 """Messages a second, the same whether sent singly or in bursts."""
@@ -126,7 +129,15 @@ def count(endpoint: str, n: int) -> None:
         if seen[0] == n:
             done.set()
 
+    heard = threading.Event()
+
+    def on_probe(_msg: m.LogRecord) -> None:
+        if not heard.is_set():
+            heard.set()
+            print("heard", flush=True)
+
     bus.subscribe(BURST_TOPIC, on_msg)
+    bus.subscribe(PROBE_TOPIC, on_probe)
     bus.declare_health()
     print("ready", flush=True)
     if done.wait(120):
@@ -139,12 +150,15 @@ def burst_cpu(endpoint: str, n: int, size: int) -> float:
     """A subscriber process's CPU seconds per message for n messages sent ``size`` at a time."""
     proc = subprocess.Popen([sys.executable, __file__, "--count", str(n), "--connect", endpoint],
                             stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, text=True)
+    lines: queue.Queue[str] = queue.Queue()
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
+        stdout = proc.stdout
+        threading.Thread(target=lambda: [lines.put(line.strip()) for line in stdout], daemon=True).start()
         with Bus("bench-burst", build_config(BusOptions(connect=[endpoint]))) as bus:
             if bus.wait_for_services({"bench-count"}, timeout_s=10):
                 raise RuntimeError("the counting process did not come up")
-            time.sleep(0.3)  # its subscription reaches the router
+            _probe(bus, lines)
             period = size / BURST_RATE_HZ
             due = time.monotonic()
             for _ in range(n // size):
@@ -153,11 +167,25 @@ def burst_cpu(endpoint: str, n: int, size: int) -> float:
                         bus.publish(BURST_TOPIC, m.LogRecord(level="info", text="x" * 200))
                 due += period
                 time.sleep(max(0.0, due - time.monotonic()))
-            out, _ = proc.communicate(timeout=60)
-        return float(out.strip()) / n
+            cpu_s = lines.get(timeout=60)
+        return float(cpu_s) / n
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def _probe(bus: Bus, lines: queue.Queue[str], timeout_s: float = 30.0) -> None:
+    """Probe until the counter hears one: its health token can reach this process before its subscriber
+    reaches the router, and messages sent before that are lost (the counter would wait for them)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        bus.publish(PROBE_TOPIC, m.LogRecord(level="info", text="probe"))
+        try:
+            if lines.get(timeout=PROBE_PERIOD_S) == "heard":
+                return
+        except queue.Empty:
+            continue
+    raise RuntimeError(f"the counting process heard no probe within {timeout_s:.0f} s")
 
 
 def percentile(data: list[float], q: float) -> float:
