@@ -41,6 +41,10 @@ log = logging.getLogger(__name__)
 SERVICE = "recorder"
 FLUSH_PERIOD_S = 0.5
 QUIET_FLUSH_S = 0.05
+GATHER_S = 0.01
+"""Woken by a sample, the writer lets this long's samples gather before it takes them (see Recording._take)."""
+GATHER_BYTES = 1 << 20
+"""...unless they hold this many bytes (or a quarter of the backlog allowed): then it takes them at once."""
 """A chunk in progress is also closed once no sample has come for this long: the end of a burst is on
 disk at once instead of up to FLUSH_PERIOD_S later (an episode's bus, with 50 Hz ticks, is never this quiet)."""
 LINGER_S = 0.3
@@ -142,6 +146,8 @@ class Recording:
         self._closing = False
         self._waiting = 0  # callbacks in enqueue(); close() waits for them
         self._writer_waits = False  # the writer waits for a sample: the next one must wake it
+        self._gathering = False  # the writer lets samples gather: only a large backlog (or close) wakes it
+        self._gather_bytes = min(GATHER_BYTES, max_backlog_bytes // 4)
         self._idle = threading.Condition(self._lock)
         self._late = 0
         self._dropped: dict[str, int] = {}  # backlog drops by key, merged into the stats at the end
@@ -221,8 +227,8 @@ class Recording:
                     self._items.append((key, payload, attachment, receive_ns))
                     self._backlog += size
                     self._peak_backlog = max(self._peak_backlog, self._backlog)
-                    if self._writer_waits:  # else it is writing and takes this with the rest
-                        self._not_empty.notify()
+                    if self._writer_waits or (self._gathering and self._backlog >= self._gather_bytes):
+                        self._not_empty.notify()  # else it is writing (or gathering) and takes this with the rest
                     return True
             finally:
                 self._waiting -= 1
@@ -252,6 +258,15 @@ class Recording:
                     self._writer_waits = False
                 if not self._items:
                     return NOTHING
+                if self._items[-1] is not None and self._backlog < self._gather_bytes:
+                    # Woken by the first sample of a burst: let the rest of it and the next ones arrive
+                    # and take them together, so the writer wakes once per GATHER_S, not once per burst
+                    # (each wake-up is a thread switch on both sides of the lock)
+                    self._gathering = True
+                    try:
+                        self._not_empty.wait(GATHER_S)
+                    finally:
+                        self._gathering = False
             batch = list(self._items)
             self._items.clear()
             return batch
