@@ -41,12 +41,12 @@ log = logging.getLogger(__name__)
 SERVICE = "recorder"
 FLUSH_PERIOD_S = 0.5
 QUIET_FLUSH_S = 0.05
+"""A chunk in progress is also closed once no sample has come for this long: the end of a burst is on
+disk at once instead of up to FLUSH_PERIOD_S later (an episode's bus, with 50 Hz ticks, is never this quiet)."""
 GATHER_S = 0.01
 """Woken by a sample, the writer lets this long's samples gather before it takes them (see Recording._take)."""
 GATHER_BYTES = 1 << 20
 """...unless they hold this many bytes (or a quarter of the backlog allowed): then it takes them at once."""
-"""A chunk in progress is also closed once no sample has come for this long: the end of a burst is on
-disk at once instead of up to FLUSH_PERIOD_S later (an episode's bus, with 50 Hz ticks, is never this quiet)."""
 LINGER_S = 0.3
 """After SIGINT/SIGTERM, keep receiving this long: what others sent just before the stop."""
 RECORD_KEY_EXPR = f"{m.ROOT}/**"
