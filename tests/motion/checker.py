@@ -36,7 +36,7 @@ class OBB:
 
     def __post_init__(self) -> None:
         # the quick reject's inputs, as floats: most pairs are far apart, and numpy on 3-vectors cost several
-        # times the arithmetic (the checker was about 5 s of `make test-fast`)
+        # times the arithmetic (the fast tier's motion and reference tests took 26 s on one core, now 12 s)
         self.extent = tuple((np.abs(self.axes) @ self.half).tolist())  # world AABB half sizes
         self.point = tuple(np.asarray(self.centre, dtype=float).tolist())
 
