@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import queue
 import threading
+from collections import OrderedDict
 from collections.abc import Callable
 
 from services.kernel import messages as m
@@ -21,6 +22,10 @@ executive cannot re-check a changed world, so the robot must not go on blind."""
 WAKE_BACKLOG = 4
 """World-change wake-ups queued for a waiting step at most (it re-reads the latest world anyway)."""
 TERMINAL_FEEDBACK = ("succeeded", "failed", "refused", "stopped")
+UNCLAIMED_REPLIES_KEPT = 64
+"""Motion replies kept that no wait has taken yet, newest first. The one being waited for is among the
+newest (its request has just been sent); the others are copies answering a request sent again, or
+replies that came after their wait gave up, and were kept for the life of the planner."""
 
 
 class Mailbox:
@@ -32,7 +37,7 @@ class Mailbox:
         self.events: queue.Queue[m.WorldEvent] = queue.Queue()
         self.feedback: queue.Queue[m.RobotFeedback | None] = queue.Queue()
         """Robot feedback, and None when the world changed: a step in progress looks at it at once."""
-        self._replies: dict[str, m.MotionReply] = {}
+        self._replies: OrderedDict[str, m.MotionReply] = OrderedDict()
         self._replies_cond = threading.Condition()
         self._alive_cond = threading.Condition()
         self.alive: dict[str, bool] = {}
@@ -143,6 +148,9 @@ class Mailbox:
     def on_motion_reply(self, msg: m.MotionReply) -> None:
         with self._replies_cond:
             self._replies[msg.request_id] = msg
+            self._replies.move_to_end(msg.request_id)
+            while len(self._replies) > UNCLAIMED_REPLIES_KEPT:
+                self._replies.popitem(last=False)
             self._replies_cond.notify_all()
 
     def wait_reply(self, request_id: str, timeout_s: float) -> m.MotionReply | None:
