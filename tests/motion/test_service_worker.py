@@ -71,6 +71,17 @@ class Planner:
                              reason=f"seed {request.seed}", request=request)
 
 
+def _worker_with(planner: Planner, monkeypatch) -> tuple[service.MotionWorker, FakeBus, threading.Event,
+                                                         threading.Condition]:
+    """A worker (not started) planning with ``planner``; ``done`` is notified at every reply."""
+    monkeypatch.setattr(service, "plan_motion", planner)
+    bus = FakeBus("motion")
+    done = threading.Condition()
+    bus.subscribe(m.MOTION_REPLY, lambda _msg: _notify(done))
+    stop = threading.Event()
+    return service.MotionWorker(bus, stop), bus, stop, done
+
+
 def _resent(req: m.MotionRequest, seq: int) -> m.MotionRequest:
     """The same request as the executive sends it again: the same content under a header of its own."""
     return msgspec.structs.replace(req, header=m.Header(sender="planner", seq=seq, stamp_ns=seq))
@@ -81,12 +92,7 @@ def test_a_request_sent_again_is_planned_once_and_answered_again_from_memory(mon
     request is planned is dropped (each used to be planned in turn, and the next request waited behind
     them); one that arrives after the reply gets the same reply at once (the first may have been lost)."""
     planner = Planner()
-    monkeypatch.setattr(service, "plan_motion", planner)
-    bus = FakeBus("motion")
-    stop = threading.Event()
-    done = threading.Condition()
-    bus.subscribe(m.MOTION_REPLY, lambda _msg: _notify(done))
-    worker = service.MotionWorker(bus, stop)
+    worker, bus, stop, done = _worker_with(planner, monkeypatch)
     first = request("ungrip cup", world([]), seed=7)
     first.request_id = "r0"
     worker.thread.start()
@@ -117,12 +123,7 @@ def test_a_request_sent_again_is_planned_once_and_answered_again_from_memory(mon
 def test_the_same_id_asking_something_else_is_planned_as_asked(monkeypatch):
     planner = Planner()
     planner.release.set()
-    monkeypatch.setattr(service, "plan_motion", planner)
-    bus = FakeBus("motion")
-    stop = threading.Event()
-    done = threading.Condition()
-    bus.subscribe(m.MOTION_REPLY, lambda _msg: _notify(done))
-    worker = service.MotionWorker(bus, stop)
+    worker, bus, stop, done = _worker_with(planner, monkeypatch)
     worker.thread.start()
     try:
         for n, seed in enumerate((1, 2)):
