@@ -27,6 +27,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import IO
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -153,8 +154,7 @@ def burst_cpu(endpoint: str, n: int, size: int) -> float:
     lines: queue.Queue[str] = queue.Queue()
     try:
         assert proc.stdout is not None and proc.stdout.readline().strip() == "ready"
-        stdout = proc.stdout
-        threading.Thread(target=lambda: [lines.put(line.strip()) for line in stdout], daemon=True).start()
+        threading.Thread(target=_lines_into, args=(proc.stdout, lines), daemon=True).start()
         with Bus("bench-burst", build_config(BusOptions(connect=[endpoint]))) as bus:
             if bus.wait_for_services({"bench-count"}, timeout_s=10):
                 raise RuntimeError("the counting process did not come up")
@@ -172,6 +172,12 @@ def burst_cpu(endpoint: str, n: int, size: int) -> float:
     finally:
         if proc.poll() is None:
             proc.kill()
+
+
+def _lines_into(stream: IO[str], lines: queue.Queue[str]) -> None:
+    """Every line the counter prints, stripped, for burst_cpu to wait on with a timeout."""
+    for line in stream:
+        lines.put(line.strip())
 
 
 def _probe(bus: Bus, lines: queue.Queue[str], timeout_s: float = 30.0) -> None:
