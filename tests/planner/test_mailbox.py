@@ -18,10 +18,9 @@ def test_unclaimed_replies_are_kept_within_a_bound_and_the_awaited_one_is_taken(
         box.on_motion_reply(_reply(f"stale{i}"))
     box.on_motion_reply(_reply("awaited"))  # came in before its wait began: the request was just sent
     assert box.wait_reply("awaited", 0.0).request_id == "awaited"
-    assert box.wait_reply("stale0", 0.0) is None, "the oldest unclaimed replies are dropped"
-    newest = f"stale{3 * UNCLAIMED_REPLIES_KEPT - 1}"
-    assert box.wait_reply(newest, 0.0).request_id == newest
-    assert len(box._replies) == UNCLAIMED_REPLIES_KEPT - 2
+    total = 3 * UNCLAIMED_REPLIES_KEPT
+    kept = [i for i in range(total) if box.wait_reply(f"stale{i}", 0.0) is not None]
+    assert kept == list(range(total - UNCLAIMED_REPLIES_KEPT + 1, total)), "the newest are kept, the rest dropped"
 
 
 def test_a_reply_sent_twice_is_taken_once_per_wait():
