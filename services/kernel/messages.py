@@ -332,6 +332,18 @@ class SimClock(Message):
     speed: float
 
 
+class SimFollow(Message):
+    """A process the simulator should not outrun at --speed 0 (services.bus.follow).
+
+    through_ns: the sim time up to which it has handled what it follows; holding: False lets the
+    simulator run on without it (it is waiting for time to pass, not watching it).
+    """
+
+    follower: str
+    through_ns: NonNegativeInt64
+    holding: bool = True
+
+
 class TruthBody(msgspec.Struct):
     """Ground truth of one body in the simulator; has: affordances it currently has."""
 
@@ -443,6 +455,7 @@ ROBOT_FEEDBACK = Topic("tamp/robot/feedback", RobotFeedback)
 SIM_CLOCK = Topic("tamp/sim/clock", SimClock)
 SIM_TRUTH = Topic("tamp/sim/truth", SimTruth)
 SIM_COLLISION = Topic("tamp/sim/collision", Collision)
+SIM_FOLLOW = Topic("tamp/sim/follow", SimFollow)
 EPISODE_STATUS = Topic("tamp/episode/status", EpisodeStatus, latest=True)
 LOG = Topic("tamp/log/*", LogRecord)
 DROPS = Topic("tamp/drops/*", DropReport)
@@ -462,6 +475,7 @@ TOPICS: tuple[Topic, ...] = (
     SIM_CLOCK,
     SIM_TRUTH,
     SIM_COLLISION,
+    SIM_FOLLOW,
     EPISODE_STATUS,
     LOG,
     DROPS,

@@ -12,6 +12,7 @@ import threading
 from typing import Any
 
 from services.bus import viz
+from services.bus.follow import Follower
 from services.kernel import messages as m
 from services.kernel.scene import Scene
 from services.mocap.frame_filter import DropCounts, FrameFilter
@@ -81,8 +82,10 @@ class MocapPipeline:
         with self._lock:
             self._frame(frame)
 
-    def on_sim_output(self, frames: list[Frame], contents: ContentsObservation | None) -> None:
-        """What SimMocap.push made of one truth sample: its frames in order, then its contents.
+    def on_sim_output(self, frames: list[Frame], contents: ContentsObservation | None,
+                      follower: Follower | None = None, through_ns: int | None = None) -> None:
+        """What SimMocap.push made of one truth sample: its frames in order, then its contents, then (with a
+        follower) the sample's stamp as mocap's progress (services.bus.follow), after what it made.
 
         All it publishes (the ~5 frames of a 50 Hz truth sample, their world states, events and viewer
         poses) goes out as one burst (services.bus.session.Bus.batch), which costs this process, the
@@ -95,6 +98,8 @@ class MocapPipeline:
                 self._frame(frame)
             if contents is not None:
                 self._contents(contents)
+            if follower is not None and through_ns is not None:
+                follower.handled(through_ns)
 
     def on_contents(self, obs: ContentsObservation) -> None:
         """A contents observation from the source (sim)."""

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from services.bus.clock import Clock, ManualClock, WallClock
+from services.bus.follow import Follower
 from services.bus.service import run_service
 from services.bus.session import Bus
 from services.kernel import messages as m
@@ -48,14 +49,21 @@ SourceRunner = Callable[[MocapPipeline, Bus, MocapConfig, threading.Event], None
 
 
 def run_sim(pipeline: MocapPipeline, bus: Bus, config: MocapConfig, stop: threading.Event) -> None:
-    """Subscribe to the simulator's truth and turn every sample into 240 Hz frames."""
+    """Subscribe to the simulator's truth and turn every sample into 240 Hz frames.
+
+    Mocap follows the simulator (services.bus.follow): at --speed 0 the simulator runs no further ahead of
+    the truth mocap has turned into frames and world states than the lockstep lead, so what the executive
+    sees is never seconds of sim time behind the robot. Its progress goes out after the sample's output,
+    in the same burst, so whoever hears it has heard that output first.
+    """
     sim = SimMocap(config.sim, pipeline.drops)
     lock = threading.Lock()
+    follower = Follower(bus, bus.service)
 
     def on_truth(truth: m.SimTruth) -> None:
         with lock:  # SimMocap keeps the previous sample; samples must be pushed one at a time
             frames, contents = sim.push(truth)
-        pipeline.on_sim_output(frames, contents)
+        pipeline.on_sim_output(frames, contents, follower, truth.header.stamp_ns)
 
     bus.subscribe(m.SIM_TRUTH, on_truth)
 

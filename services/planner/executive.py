@@ -29,6 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
+from services.bus.follow import Follower
 from services.kernel import messages as m
 from services.kernel.errors import TampError
 from services.kernel.ids import PlanIds, plan_of
@@ -128,6 +129,9 @@ class Executive:
         self.planner = planner or Planner()
         self.t = timeouts or Timeouts()
         self.inputs = Mailbox()
+        self.follow = Follower(port, getattr(port, "service", "planner"))
+        """While a command runs, the simulator at --speed 0 waits for this executive to have looked at the
+        world (services.bus.follow): a change during a step is judged within the lockstep lead of sim time."""
         self.stop = stop or threading.Event()
         self.episode_id = f"{scene.name}-seed{seed}"
         self.plan_id = -1
@@ -211,6 +215,7 @@ class Executive:
         state is planned from.
         """
         command_id = self._stop_robot()
+        self.follow.release()  # after the stop: waiting for the robot to come to rest needs the ticks it takes
         deadline = time.monotonic() + self.t.effect_s
         while not self.stop.is_set() and (left := deadline - time.monotonic()) > 0:
             fb = self.inputs.next_feedback(left)
@@ -358,9 +363,13 @@ class Executive:
         command_id = self.ids.command(index)
         losses = self.inputs.loss_counts()
         self.watch.start_step(Sweep(world.robot, world.arm, reply.trajectory), world, self._objects)
-        self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
         self._ran_ns = None
-        done = self.await_command(command_id, index, step, losses)
+        self._hold()  # before the command: the simulator hears the hold first, so no tick of it runs unwatched
+        self.port.publish(m.ROBOT_COMMAND, command_for(step, reply.trajectory, command_id))
+        try:
+            done = self.await_command(command_id, index, step, losses)
+        finally:
+            self.follow.release()
         self.watch.end_step()
         if self._ran_ns is not None:  # a step stopped by the executive ran until the world last showed it
             start_ns, end_ns, ended = self._ran_ns
@@ -435,10 +444,12 @@ class Executive:
             fb = self.inputs.next_feedback(FEEDBACK_POLL_S)
             if fb is None:  # the world changed (or a quiet poll passed): does the rest still hold?
                 waited += FEEDBACK_POLL_S
+                through = self.inputs.mocap_through_ns  # read first: what the world below is made of
                 changed = self.world_change(index, during=True)
                 if changed:
                     self._stop_and_wait_at_rest()
                     return Replan(f"{changed} (during '{step}')")
+                self._hold(through)
                 continue
             if fb.command_id != command_id:
                 continue
@@ -448,15 +459,26 @@ class Executive:
             if fb.status == "succeeded":
                 return fb.header.stamp_ns
             if fb.status in ("refused", "failed", "stopped"):
+                self.follow.release()  # the world state from after the end needs ticks after it
                 # planned from where the robot came to rest, not from frames of before (as after a success)
                 self.inputs.wait_world(self.t.catch_up_s, made_after(fb.header.stamp_ns))
                 return Replan(f"step '{step}' {fb.status}: {fb.reason}")
         return EpisodeEnd("failed", f"no result for '{step}' within {self.t.step_s:.0f} s")
 
+    def _hold(self, through_ns: int | None = None) -> None:
+        """Hold the simulator at what mocap has shown (through_ns, or the latest): see services.bus.follow.
+
+        Without a simulating mocap (the real OptiTrack) there is no simulator to hold.
+        """
+        through = self.inputs.mocap_through_ns if through_ns is None else through_ns
+        if through is not None:
+            self.follow.handled(through)
+
     def _service_lost(self, service: str, step: Step) -> Ending:
         """``service`` vanished during ``step``: stop the robot, wait for the service, replan."""
         if service != "bridge":
             self._stop_robot()  # the bridge is there to hear it; a lost bridge stopped the robot with it
+        self.follow.release()  # waiting for the service takes time to pass
         if not self.inputs.wait_alive(service, self.t.services_s):
             return EpisodeEnd("failed", f"{service} went away during '{step}' and was not back within "
                               f"{self.t.services_s:.0f} s")

@@ -48,6 +48,10 @@ class Mailbox:
         """The bridge's latest state (what it runs, its latest feedback)."""
         self.collisions = 0
         """Collisions the simulator reported (tamp/sim/collision); the episode status carries the count."""
+        self.mocap_through_ns: int | None = None
+        """The sim time up to which mocap has published what it made of the simulator's truth (its reports on
+        tamp/sim/follow): every world state from up to then has been heard before the report. None: mocap
+        does not follow a simulator (the real OptiTrack, a log)."""
         self.closed = False
         """The planner is stopping: every wait returns at once, so the executive ends and can be joined."""
 
@@ -88,6 +92,13 @@ class Mailbox:
                 self.world = msg
             self._world_cond.notify_all()
         self._wake()
+
+    def on_follow(self, msg: m.SimFollow) -> None:
+        """A follower's progress (tamp/sim/follow): mocap's says how far its world states have got."""
+        if msg.follower == "mocap":
+            self.mocap_through_ns = msg.through_ns
+            if self.feedback.empty():  # a wake-up pending reads the new progress anyway
+                self.feedback.put(None)
 
     def on_world_event(self, msg: m.WorldEvent) -> None:
         self.events.put(msg)

@@ -26,6 +26,7 @@ import msgspec
 import zenoh
 
 from services.bus.clock import ManualClock, WallClock
+from services.bus.follow import Followers
 from services.bus.service import run_service
 from services.kernel import messages as m
 from services.kernel.errors import InputError, SceneError
@@ -69,6 +70,9 @@ class BridgeService:
         self._changed = True
         self._readiness: list[str] = []
         """The not-ready reasons last logged (a ready robot needs no announcement)."""
+        self.followers = Followers()
+        """Who the simulator at --speed 0 must not outrun (services.bus.follow)."""
+        self.lockstep = backend.simulated and self.speed == 0.0 and clock is not None
 
     def now_ns(self) -> int:
         return self.clock.now_ns() if self.clock is not None else self.bus.clock.now_ns()
@@ -99,6 +103,13 @@ class BridgeService:
             self._changed = True
             self._publish_outcomes()
             self._checkpoint()
+
+    def on_liveliness(self, service: str, alive: bool) -> None:
+        """A health token came or went: the watchdog first (a lost follower must not let a tick pass before
+        the robot it commanded is stopped), then the followers."""
+        if not alive:
+            self.on_service_lost(service)
+        self.followers.on_liveliness(service, alive)
 
     def on_service_lost(self, service: str) -> None:
         """Watchdog: the commander of the running command died, so stop the robot now."""
@@ -200,8 +211,16 @@ class BridgeService:
     def run(self, stop: threading.Event, rate_hz: float) -> None:
         """Tick at rate_hz of the time base until stopped, paced against the wall clock."""
         dt_s = 1.0 / rate_hz
+        dt_ns = round(dt_s * 1e9)
         pacer = Pacer(self.speed if self.backend.simulated else 1.0, time.monotonic())
+        since_ns = self.now_ns()
         while not stop.is_set():
+            if self.lockstep:
+                assert self.clock is not None
+                self.followers.wait(self.clock.ns + dt_ns, since_ns, stop,
+                                    lambda line: self.bus.log("warning", line))
+                if stop.is_set():
+                    break
             try:
                 self.tick(dt_s)
             except zenoh.ZError:
@@ -353,11 +372,8 @@ def run_bridge(args: argparse.Namespace) -> int:
         if not backend.simulated:  # a simulator is the truth mocap sees: nothing to learn from it
             bus.subscribe(m.WORLD_STATE, backend.observe)
 
-        def on_liveliness(name: str, alive: bool) -> None:
-            if not alive:
-                service.on_service_lost(name)
-
-        bus.watch_health(on_liveliness)
+        bus.subscribe(m.SIM_FOLLOW, service.followers.on_follow)
+        bus.watch_health(service.on_liveliness, history=True)
         thread = threading.Thread(target=service.run, args=(stop, args.rate), name="bridge-loop", daemon=True)
         holder["thread"] = thread
         thread.start()
