@@ -468,10 +468,13 @@ class Executive:
     def _hold(self, through_ns: int | None = None) -> None:
         """Hold the simulator at what mocap has shown (through_ns, or the latest): see services.bus.follow.
 
-        Without a simulating mocap (the real OptiTrack) there is no simulator to hold.
+        Without a simulating mocap (the real OptiTrack), or while mocap is gone, there is nothing to hold
+        the simulator at: the hold is released.
         """
         through = self.inputs.mocap_through_ns if through_ns is None else through_ns
-        if through is not None:
+        if through is None:
+            self.follow.release()
+        else:
             self.follow.handled(through)
 
     def _service_lost(self, service: str, step: Step) -> Ending:

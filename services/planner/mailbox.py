@@ -70,6 +70,10 @@ class Mailbox:
             if self.alive.get(service) and not alive:
                 self._losses[service] = self._losses.get(service, 0) + 1
             self.alive[service] = alive
+            if service == "mocap" and not alive:
+                # its progress no longer says anything: a step must not hold the simulator at where a dead
+                # mocap got to (the simulator, waiting, would make nothing for a restarted one to catch up on)
+                self.mocap_through_ns = None
             self._alive_cond.notify_all()
         self._wake()
 

@@ -23,6 +23,7 @@ from typing import Any
 from mcap.reader import make_reader
 
 from services.bus.config import BusOptions, build_config
+from services.bus.follow import Follower
 from services.bus.session import Bus
 from services.kernel import messages as m
 from services.recorder.logfile import read_messages
@@ -57,6 +58,16 @@ class Episode:
             self._decoded[topic.key] = [m.decode(data, topic.type) if encoding == "json" else data
                                         for encoding, data in self.raw.get(topic.key, [])]
         return self._decoded[topic.key]
+
+    def log_lines(self, service: str) -> list[str]:
+        """What ``service`` logged on tamp/log/<service>, as "level: text"."""
+        return [f"{r.level}: {r.text}" for _, data in self.raw.get(m.log_key(service), [])
+                for r in [m.decode(data, m.LogRecord)]]
+
+    def lockstep_stalls(self) -> list[str]:
+        """The bridge's warnings that it let a stalled follower go (services.bus.follow): a follower that held
+        the simulator and then said nothing for 10 s, which no episode should have."""
+        return [line for line in self.log_lines("bridge") if "lockstep:" in line]
 
     def why(self, limit: int = 12) -> str:
         """The launcher's lines, then what the log says went wrong: each plan (its cause and first steps), the
@@ -188,6 +199,7 @@ class LiveEpisode:
         self.clock_ns = 0
         self._changed = threading.Condition()
         self._probe: Bus | None = None
+        self._follower: Follower | None = None
         self.proc = subprocess.Popen(up_argv(scene, log, self.endpoint, *extra), cwd=REPO, text=True,
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
         self._reader = threading.Thread(target=self._read_lines, name="tamp-up-lines", daemon=True)
@@ -219,6 +231,8 @@ class LiveEpisode:
         bus.subscribe(m.EPISODE_STATUS, self._heard("statuses"))
         bus.subscribe(m.ROBOT_FEEDBACK, self._heard("feedback"))
         bus.subscribe(m.SIM_CLOCK, self._on_clock)
+        bus.declare_health()  # the simulator waits for a follower only while its health token is there
+        self._follower = Follower(bus, "probe")
         self._probe = bus
 
     def _heard(self, attribute: str) -> Callable[[Any], None]:
@@ -240,10 +254,22 @@ class LiveEpisode:
     def wait_for(self, condition: Callable[[], bool], what: str, timeout_s: float = EPISODE_TIMEOUT_S) -> None:
         """Block until ``condition`` holds (checked whenever a line or a message arrives).
 
+        The probe follows the simulator (services.bus.follow) meanwhile: each robot state the condition was
+        found false on is reported handled, and once it holds the simulator is held within the lockstep lead
+        of that state until the test acts (``kill``, ``release``). So the test's action lands within 1 s of
+        sim time of what it waited for, however late the test's thread gets to run.
         Fails naming ``what`` with the launcher's output if the episode ends first or the deadline passes.
         """
+
+        def met() -> bool:
+            if condition():
+                return True
+            if self.robot is not None and self._follower is not None:
+                self._follower.handled(self.robot.header.stamp_ns)
+            return False
+
         with self._changed:
-            ended = self._changed.wait_for(lambda: condition() or self.proc.poll() is not None, timeout_s)
+            ended = self._changed.wait_for(lambda: met() or self.proc.poll() is not None, timeout_s)
             if ended and condition():
                 return
         raise AssertionError(f"{'the episode ended' if ended else f'{timeout_s:.0f} s passed'} before {what}:\n"
@@ -259,10 +285,17 @@ class LiveEpisode:
             pid = self.pids.pop(service)
             at_ns = self.clock_ns
         os.kill(pid, signal.SIGKILL)
+        self.release()
         return at_ns
+
+    def release(self) -> None:
+        """Let the simulator run on without the probe (it held it since its last ``wait_for`` was met)."""
+        if self._follower is not None:
+            self._follower.release()
 
     def finish(self, timeout_s: float = EPISODE_TIMEOUT_S) -> Episode:
         """Wait for `tamp up` to end; the episode with its log decoded."""
+        self.release()
         try:
             self.proc.wait(timeout_s)
         except subprocess.TimeoutExpired:

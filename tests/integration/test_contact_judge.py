@@ -95,6 +95,7 @@ def test_a_robot_commanded_into_a_table_is_stopped_and_the_audit_says_where(tmp_
 def test_shipped_scene_runs_without_a_collision_and_its_audit_finds_none(scene, shipped_episode):
     episode = shipped_episode(scene)
     assert episode.code == 0, episode.why()
+    assert episode.lockstep_stalls() == []
     assert episode.of(m.SIM_COLLISION) == [], episode.out
     assert episode.of(m.EPISODE_STATUS)[-1].collisions == 0
     audited = audit(episode.log)
@@ -182,13 +183,12 @@ def test_an_obstacle_moved_onto_the_drive_path_is_seen_and_driven_around(tmp_pat
     log = tmp_path / "crate.mcap"
     # the first drive runs (0.5, 0.5) -> (0.8, 0.5) -> (0.9, 1.5) -> (0.93, 2.29): the crate lands on its
     # last leg while the robot is on the first two
-    # --speed 2, not 0: the property is a reaction to a change during a drive. At --speed 0 the simulator runs
-    # as fast as it can - since issue 16 about 20x real time here (sim 2 s -> 13 s in 0.5 s of wall time) - so
-    # the executive's wall-clock reaction (a 50 ms poll, a world state over the bus) lets the simulated robot
-    # drive on for seconds: it reached the crate first in two runs of three, although the logged world states
-    # put the crate in the sweep 9 s before (PlanWatch replayed on them flags it at once). At twice real time it
-    # lands over a metre ahead of the robot (still raising its lift): seen and stopped for with room to spare.
-    episode = run_up(path, log, "--event", "step1+3:move:crate:0.88,1.8,0", "--speed", "2")
+    # At --speed 0 this was a race with the wall clock: the simulator ran about 20x real time, and the
+    # executive's reaction (a world state over the bus, a stop back) let the simulated robot drive on for
+    # seconds; it reached the crate first in two runs of three, and the test ran at 2x real time. The
+    # simulator now waits for mocap and for the executive of a running step (services.bus.follow): the crate
+    # is seen within 1 s of sim time of landing, over a metre ahead of the robot.
+    episode = run_up(path, log, "--event", "step1+3:move:crate:0.88,1.8,0")
     assert episode.code == 0, episode.why()
     plans = episode.of(m.PLAN)
     assert len(plans) >= 2 and "path blocked by crate" in plans[1].cause, [p.cause for p in plans]

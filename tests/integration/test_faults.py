@@ -27,10 +27,6 @@ pytestmark = pytest.mark.integration
 STEP3 = PlanIds("soup_demo1-seed0", 0).command(2)
 """The command of the first plan's step 3, "move ladle loc1 pot loc1" (22 s of simulated time)."""
 
-REAL_TIME_SPEED = "4"
-"""For the kills whose property is a race against the wall clock (see run_and_kill)."""
-
-
 def driving_in_step3(live: LiveEpisode) -> bool:
     """The robot is on step 3's drive: it has left the ladle's table, the arm still at its travel height."""
     return live.robot_in(STEP3) and live.robot is not None and live.robot.base.x > 1.3
@@ -46,16 +42,13 @@ def run_and_kill(service: str, log: Path) -> tuple[Episode, int]:
     reported in issue 21, not something this test should land on by chance.
 
     Killing the planner or motion must stop the robot before step 3 ends: the bridge's watchdog (or the
-    executive) has to hear the liveliness token go while the command still runs. That is a race between
-    the wall time the token takes to go and the wall time the rest of the step takes, which at --speed 0
-    is as short as the machine is fast. At --speed 4 the step's 22 s of simulated time last at least
-    5.5 s of wall time whatever the load. The bridge's kill races the step's end too: at --speed 0 the drive
-    was over, and the step succeeded, before the SIGKILL landed (CI, 2026-12-17; the restarted bridge then
-    simply ran step 4, and the replan the test expects never had a cause). The other kills do not race
-    anything and run at --speed 0.
+    executive) has to hear the liveliness token go while the command still runs. At --speed 0 that was a race
+    between the wall time the token takes to go and the wall time the rest of the step takes, and these kills
+    ran at 4x real time to win it. The simulator now waits for its followers (services.bus.follow): the
+    executive holds it while step 3 runs, so a killed planner freezes the world until its token goes and the
+    watchdog stops the robot; the probe holds it from the moment it saw the robot in step 3 until the kill.
     """
-    speed = REAL_TIME_SPEED if service in ("planner", "motion", "bridge") else "0"
-    live = LiveEpisode("soup_demo1", log, "--restart", "2", "--speed", speed)
+    live = LiveEpisode("soup_demo1", log, "--restart", "2")
     moment = (lambda: driving_in_step3(live)) if service == "bridge" else (lambda: live.robot_in(STEP3))
     try:
         live.wait_for(lambda: service in live.pids and moment(), f"the robot moving in {STEP3}")
@@ -87,6 +80,7 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     episode, killed_at_ns = run_and_kill(service, log)
     assert f"{service} died (code -9); restarted" in episode.out, episode.out
     assert episode.code == 0, episode.why()
+    assert episode.lockstep_stalls() == [], "a dead follower held the simulator until it was let go"
     if service != "router":
         # the recorder stayed up and connected: the log of the whole episode has nothing missing
         with open(log, "rb") as f:
@@ -96,8 +90,11 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     if service == "planner":
         [watchdog] = [f for f in feedback if f.status == "stopped" and "watchdog" in f.reason]
         assert watchdog.command_id == STEP3, "the robot was stopped in step 3 while the planner was gone"
-        # on the logged clock: stopped after the kill, before the step's 22 s were over
-        assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 22_000_000_000
+        # on the logged clock: stopped after the kill, within the lockstep lead (1 s of sim time: the dead
+        # planner's last hold, and the probe's until the kill) and a tick or two, not just before the step's
+        # 22 s were over
+        assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 1_500_000_000, (
+            (watchdog.header.stamp_ns - killed_at_ns) / 1e9)
         assert str(plans(log)[-1].steps[0]).startswith("move ladle"), "re-planned from the current state"
         # the restarted planner announced its scene again, and mocap did not forget what the bridge had said
         # (services.mocap.pipeline.MocapPipeline.set_scene): no state without the robot after one with it

@@ -24,7 +24,8 @@ def alive(pid: int) -> bool:
 
 @pytest.mark.integration
 def test_sigterm_stops_every_service_and_the_log_is_finished(tmp_path) -> None:
-    episode = LiveEpisode("soup_demo1", tmp_path / "demo1.mcap", "--speed", "1")  # still running when told
+    # still running when told: the probe holds the simulator once the first step runs (LiveEpisode.wait_for)
+    episode = LiveEpisode("soup_demo1", tmp_path / "demo1.mcap")
     try:
         episode.wait_for(lambda: any(s.state == "executing" for s in episode.statuses), "the first step")
         pids = dict(episode.pids)

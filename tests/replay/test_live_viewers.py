@@ -26,6 +26,9 @@ import rerun as rr
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from services.bus import viz
+from services.bus.config import BusOptions, build_config
+from services.bus.follow import Follower
+from services.bus.session import Bus
 from services.kernel import messages as m
 from services.kernel.scene_loader import load_scene
 from services.kernel.stretch_urdf import stretch_model
@@ -96,20 +99,39 @@ def _rerun_cli() -> str:
     return str(Path(sys.executable).parent / "rerun")
 
 
+class SimHold:
+    """A bus client that holds the simulator (services.bus.follow) from the first step until released."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.bus = Bus("hold", build_config(BusOptions(connect=[endpoint])))
+        self.bus.declare_health()  # the simulator waits only for followers whose token it sees
+        self.follower = Follower(self.bus, "hold")
+        self.held = threading.Event()
+        self.bus.subscribe(m.ROBOT_STATE, self._on_state)
+
+    def _on_state(self, state: m.RobotState) -> None:
+        if state.command_id and not self.held.is_set():
+            self.follower.handled(state.header.stamp_ns)
+            self.held.set()
+
+    def release(self) -> None:
+        self.follower.release()
+
+
 @pytest.fixture(scope="module")
 def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
     tmp = tmp_path_factory.mktemp("live")
     log, live, late, from_log = tmp / "d1.mcap", tmp / "live.rrd", tmp / "late.rrd", tmp / "log.rrd"
     port, ws_port = free_port(), free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    # --speed 2, not 0: at full speed demo 1 can end before a late `tamp view --live` has started and
-    # asked for what it missed (it then catches up on nothing); at 2x the robot's 70 s of motion leave it
-    # half a minute after the first step.
-    up = Output(tamp_process("up", str(SCENE), "--speed", "2", "--log", str(log), "--listen", endpoint,
+    up = Output(tamp_process("up", str(SCENE), "--speed", "0", "--log", str(log), "--listen", endpoint,
                              "--view-save", str(live), "--timeout", str(EPISODE_TIMEOUT_S - 60)))
-    late_view = foxglove = client = None
+    late_view = foxglove = client = hold = None
     try:
         wait_listening("127.0.0.1", port, 60)
+        # at --speed 0 demo 1 could end before a late `tamp view --live` has started and asked for what it
+        # missed (it would catch up on nothing): the simulator is held from the first step until it has
+        hold = SimHold(endpoint)
         foxglove = Output(tamp_process("foxglove", "--port", str(ws_port), "--connect", endpoint))
         wait_until(lambda: foxglove.has("serving ws://"), 60, f"tamp foxglove serving\n{foxglove.text}")
         client = open_session(f"ws://127.0.0.1:{ws_port}")
@@ -123,6 +145,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
         late_view = Output(tamp_process("view", "--live", "--connect", endpoint, "--save", str(late)))
         pump_until(lambda: late_view.has("tamp view: live"), 120, "the late view")
         assert up.proc.poll() is None, f"the episode ended before the late view caught up:\n{up.text[-3000:]}"
+        assert hold.held.is_set(), "the simulator was not held for the late view"
+        hold.release()
         pump_until(lambda: False, EPISODE_TIMEOUT_S, "the end of the episode")
         assert up.proc.wait(60) == 0, up.text[-4000:]
         late_view.stop()
@@ -141,6 +165,8 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Run]:
                     pass
         if client is not None:
             client.ws.close()
+        if hold is not None:
+            hold.bus.close()
 
 
 def _entities(rrd: Path) -> dict[str, list]:
