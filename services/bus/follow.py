@@ -10,7 +10,7 @@ handled its input, and the simulator does not tick more than :data:`LEAD_NS` pas
 that holds it. The bound is in sim time: a reaction comes as soon in the log on a loaded machine as on a
 quiet one, and an episode still runs as fast as its slowest follower.
 
-- A follower enrols by publishing ``tamp/sim/follow`` (:class:`Follower`); the simulator waits for it only
+- A follower enrols by publishing on ``tamp/sim/follow/<its name>`` (:class:`Follower`); the simulator waits for it only
   while its health token is present, so a killed follower does not freeze the world (the bridge's watchdog
   must still stop the robot a killed planner was driving).
 - A follower waiting for sim time to pass (the executive waiting for the world state from after a stop)
@@ -47,7 +47,7 @@ STOP_CHECK_S = 0.1
 class Follower:
     """The follower's side: says how far in sim time this process has handled its input.
 
-    ``port`` is anything with ``publish(topic, msg)`` (a Bus, a FakeBus, the executive's port); ``name`` must
+    ``port`` is anything with ``publish(topic, msg, key=...)`` (a Bus, a FakeBus); ``name`` must
     be the name of the process's health token (its service name), by which the simulator knows it is alive.
     Safe to call from several threads.
     """
@@ -70,7 +70,8 @@ class Follower:
                 return
             self._holding = True
             self._sent_ns = max(through_ns, self._sent_ns or 0)
-            self.port.publish(m.SIM_FOLLOW, m.SimFollow(follower=self.name, through_ns=self._sent_ns))
+            self.port.publish(m.SIM_FOLLOW, m.SimFollow(follower=self.name, through_ns=self._sent_ns),
+                              key=m.follow_key(self.name))
 
     def release(self) -> None:
         """Let the simulator run on without this process (until it next calls ``handled``)."""
@@ -79,7 +80,7 @@ class Follower:
                 return
             self._holding = False
             self.port.publish(m.SIM_FOLLOW, m.SimFollow(follower=self.name, through_ns=self._sent_ns or 0,
-                                                        holding=False))
+                                                        holding=False), key=m.follow_key(self.name))
 
     @property
     def holding(self) -> bool:

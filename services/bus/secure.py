@@ -19,7 +19,8 @@ What the ACL allows (`WRITE_KEYS`): every user may receive anything under tamp/*
 declare subscribers there and see/query liveliness under tamp/health/**; what a
 user may *put* is restricted per service (only planner and motion on
 tamp/robot/command, only mocap on tamp/mocap/**, tamp/world/** and tamp/viz/**,
-the bridge on tamp/robot/state|feedback and tamp/sim/**, the recorder, the launcher
+the bridge on tamp/robot/state|feedback and tamp/sim/**, mocap and the planner each on its own
+tamp/sim/follow/<service> (the lockstep of services.bus.follow), the recorder, the launcher
 and the two viewers (``view``: `tamp view --live`, ``foxglove``: `tamp foxglove`) only
 on their own log and drops keys, which the viewers do not even use), and each may
 declare only its own liveliness token tamp/health/<service>. A denied put is dropped
@@ -52,10 +53,10 @@ CA_VALID_DAYS = 30
 WRITE_KEYS: dict[str, tuple[str, ...]] = {
     "bridge": (m.ROBOT_STATE.key, m.ROBOT_FEEDBACK.key, m.subtree("sim")),
     "launcher": (),
-    "mocap": (m.subtree("mocap"), m.subtree("world"), m.subtree("viz")),
+    "mocap": (m.subtree("mocap"), m.subtree("world"), m.subtree("viz"), m.follow_key("mocap")),
     "motion": (m.MOTION_REPLY.key, m.ROBOT_COMMAND.key),
     "planner": (m.ROBOT_COMMAND.key, m.MOTION_REQUEST.key, m.PLAN.key, m.EPISODE_STATUS.key,
-                m.SCENE.key, m.TASK.key),
+                m.SCENE.key, m.TASK.key, m.follow_key("planner")),
     "recorder": (),
     "foxglove": (),  # read-only: the Foxglove bridge only subscribes (and asks for the latest state)
     "view": (),      # read-only: the live Rerun view, the same

@@ -455,7 +455,8 @@ ROBOT_FEEDBACK = Topic("tamp/robot/feedback", RobotFeedback)
 SIM_CLOCK = Topic("tamp/sim/clock", SimClock)
 SIM_TRUTH = Topic("tamp/sim/truth", SimTruth)
 SIM_COLLISION = Topic("tamp/sim/collision", Collision)
-SIM_FOLLOW = Topic("tamp/sim/follow", SimFollow)
+SIM_FOLLOW = Topic("tamp/sim/follow/*", SimFollow)
+"""tamp/sim/follow/<follower>: one key per follower, so the secure profile lets each write only its own."""
 EPISODE_STATUS = Topic("tamp/episode/status", EpisodeStatus, latest=True)
 LOG = Topic("tamp/log/*", LogRecord)
 DROPS = Topic("tamp/drops/*", DropReport)
@@ -501,6 +502,11 @@ def subtree(*parts: str) -> str:
 def log_key(service: str) -> str:
     """The key a service's log lines travel on."""
     return f"{ROOT}/log/{service}"
+
+
+def follow_key(follower: str) -> str:
+    """The key a follower of the simulator reports its progress on (services.bus.follow)."""
+    return f"{ROOT}/sim/follow/{follower}"
 
 
 def drops_key(service: str) -> str:

@@ -57,7 +57,7 @@ FEEDBACK_POLL_S = 0.05
 class Port(Protocol):
     """Where the executive's messages go (the bus in the service, a recorder in tests)."""
 
-    def publish(self, topic: m.Topic, msg: m.Message) -> m.Message: ...
+    def publish(self, topic: m.Topic, msg: m.Message, *, key: str | None = None) -> m.Message: ...
 
 
 FACT_EVENTS = frozenset({"fact_added", "fact_removed"})

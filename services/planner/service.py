@@ -42,7 +42,7 @@ def run_planner(args: argparse.Namespace) -> int:
         bus.subscribe(m.ROBOT_STATE, executive.inputs.on_robot_state)
         bus.subscribe(m.MOTION_REPLY, executive.inputs.on_motion_reply)
         bus.subscribe(m.SIM_COLLISION, executive.inputs.on_collision)
-        bus.subscribe(m.SIM_FOLLOW, executive.inputs.on_follow)
+        bus.subscribe(m.SIM_FOLLOW, executive.inputs.on_follow, key=m.follow_key("mocap"))
         bus.watch_health(executive.inputs.on_liveliness, history=True)
 
         def episode() -> None:
