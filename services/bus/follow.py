@@ -10,9 +10,9 @@ handled its input, and the simulator does not tick more than :data:`LEAD_NS` pas
 that holds it. The bound is in sim time: a reaction comes as soon in the log on a loaded machine as on a
 quiet one, and an episode still runs as fast as its slowest follower.
 
-- A follower enrols by publishing on ``tamp/sim/follow/<its name>`` (:class:`Follower`); the simulator waits for it only
-  while its health token is present, so a killed follower does not freeze the world (the bridge's watchdog
-  must still stop the robot a killed planner was driving).
+- A follower enrols by publishing on ``tamp/sim/follow/<its name>`` (:class:`Follower`); the simulator
+  waits for it only while its health token is present, so a killed follower does not freeze the world (the
+  bridge's watchdog must still stop the robot a killed planner was driving).
 - A follower waiting for sim time to pass (the executive waiting for the world state from after a stop)
   releases its hold (``holding`` false): it would otherwise wait for a simulator that waits for it.
 - A follower silent for :data:`STALL_S` of wall time while it holds the simulator back is let go, with a
@@ -159,7 +159,8 @@ class Followers:
                     heard.holding = False
                     self.let_go += 1
                     warn(f"lockstep: {name} has not followed past {heard.through_ns / 1e9:.2f} s for "
-                         f"{self.stall_s:.0f} s of wall time; the simulation runs on without it until it reports again")
+                         f"{self.stall_s:.0f} s of wall time; the simulation runs on without it until it "
+                         "reports again")
                 if stalled:
                     continue
                 oldest = min(self._heard[n].heard_s for n in behind)

@@ -5,6 +5,8 @@ loop owns simulated time (a ManualClock the Bus stamps every message with) and
 publishes tamp/sim/clock, tamp/robot/state and tamp/sim/truth every tick; feedback goes
 to tamp/robot/feedback as commands are accepted, refused and end. A watchdog stops the
 robot when the service that sent the running command loses its liveliness token.
+At --speed 0 the simulator ticks in lockstep with its followers (services.bus.follow):
+no more than a second of sim time past what mocap, and the executive of a running step, have followed.
 With ``--state FILE`` the simulated world is checkpointed to FILE (see checkpoint.py)
 and a bridge started again on the same file continues that world.
 
