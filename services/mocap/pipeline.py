@@ -89,15 +89,21 @@ class MocapPipeline:
 
         All it publishes (the ~5 frames of a 50 Hz truth sample, their world states, events and viewer
         poses) goes out as one burst (services.bus.session.Bus.batch), which costs this process, the
-        router and the recorder one wake-up instead of one per message. The lock is held until the
+        router and the recorder one wake-up instead of one per message. Every frame is published, but the
+        world is judged once per sample, after its contents (or at its last frame): the frames between two
+        truth samples are interpolated from them and show nothing the sample does not, and judging each
+        (240 Hz, plus the contents) was most of mocap's own CPU. The lock is held until the
         burst is sent: a robot state handled meanwhile on another thread publishes world states too,
         and its sequence numbers come after the burst's, so it must not go out before them.
         """
         with self._lock, self.bus.batch():
+            last: Frame | None = None
             for frame in frames:
-                self._frame(frame)
+                last = self._frame(frame, evaluate=False) or last
             if contents is not None:
                 self._contents(contents)
+            elif last is not None and self.estimator is not None:
+                self._publish(self.estimator.evaluate(last.stamp_ns))
             if follower is not None and through_ns is not None:
                 follower.handled(through_ns)
 
@@ -110,15 +116,21 @@ class MocapPipeline:
         if self.estimator is not None:
             self._publish(self.estimator.on_contents(obs))
 
-    def _frame(self, frame: Frame) -> None:
+    def _frame(self, frame: Frame, *, evaluate: bool = True) -> Frame | None:
+        """Filter and publish a frame and give it to the estimator (which judges the world if ``evaluate``);
+        the frame that passed the filter, or None."""
         good = self.filter.accept(frame)
         if good is None:
-            return
+            return None
         self.bus.publish(m.MOCAP_FRAME, good.to_message(), stamp_ns=good.stamp_ns)
         self.frames_published += 1
         self._publish_viz(good)
         if self.estimator is not None:
-            self._publish(self.estimator.on_frame(good))
+            if evaluate:
+                self._publish(self.estimator.on_frame(good))
+            else:
+                self.estimator.absorb(good)
+        return good
 
     def on_robot_state(self, msg: m.RobotState) -> None:
         """The robot bridge's state (held object, arm)."""

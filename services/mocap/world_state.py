@@ -113,6 +113,11 @@ class WorldStateEstimator:
 
     def on_frame(self, frame: Frame) -> Update:
         """A filtered mocap frame: poses of tracked bodies, tracking of the rest."""
+        self.absorb(frame)
+        return self._evaluate(frame.stamp_ns)
+
+    def absorb(self, frame: Frame) -> None:
+        """Take a frame's poses without judging the world yet (``evaluate`` does, once for several frames)."""
         if self._started_ns is None:
             self._started_ns = frame.stamp_ns
         self._frame_ns = frame.stamp_ns
@@ -126,7 +131,10 @@ class WorldStateEstimator:
             elif body.name in self.poses:
                 self.poses[body.name] = body.pose
                 self.last_seen_ns[body.name] = frame.stamp_ns
-        return self._evaluate(frame.stamp_ns)
+
+    def evaluate(self, stamp_ns: int) -> Update:
+        """Judge the world as the frames absorbed so far show it, at ``stamp_ns``."""
+        return self._evaluate(stamp_ns)
 
     def on_contents(self, obs: ContentsObservation) -> Update:
         """What perception (the simulator) says each object holds and whether it is still there."""
