@@ -30,6 +30,7 @@ from services.motion.collision import (
     convex_hull,
     hull_at,
     hull_of,
+    hull_query,
     hull_shape,
 )
 
@@ -248,6 +249,29 @@ def tool_piece_query(
     tf[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
     tf[:3, 3] = st.base_to_world(base, st.gripper_in_base(a[0], a[1]))
     return hull_at(hull, tf)
+
+
+def tool_turn_queries(x: float, y: float, theta0: float, theta1: float, carried: Carried,
+                      arm: tuple[float, float]) -> list[Query]:
+    """The held object turning in place about (x, y) from heading theta0 to theta1 (a small step), arm at
+    ``arm``: per convex piece, the hull of the piece at both headings.
+
+    The hull of the two placements is the sweep but for the arc's bulge past its chord, r (1 - cos(a / 2))
+    for a point at radius r turned by a: a turn's steps move the farthest point by at most 2 cm
+    (services.motion.drive.TURN_ARC_M), so at most 0.2 mm for anything 0.3 m or more from the centre.
+    """
+    grip = st.gripper_in_base(arm[0], arm[1])
+    out = []
+    for piece in carried.pieces():
+        points = piece + grip
+        placed = []
+        for theta in (theta0, theta1):
+            c, s = math.cos(theta), math.sin(theta)
+            placed.append(points @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + np.array([x, y, 0.0]))
+        query = hull_query(np.vstack(placed))
+        if query is not None:
+            out.append(query)
+    return out
 
 
 def tip_world(base: BaseState, carried: Carried | None, arm: tuple[float, float]) -> np.ndarray:

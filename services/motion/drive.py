@@ -21,7 +21,15 @@ import numpy as np
 from services.kernel import stretch as st
 from services.kernel.messages import BaseState
 from services.kernel.pose import wrap_angle
-from services.motion.arm import ARM_CLEARANCE_M, Carried, aperture_of, base_box, robot_queries, tool_queries
+from services.motion.arm import (
+    ARM_CLEARANCE_M,
+    Carried,
+    aperture_of,
+    base_box,
+    robot_queries,
+    tool_queries,
+    tool_turn_queries,
+)
 from services.motion.collision import CollisionWorld
 
 TURN_STEP_RAD = math.radians(5.0)
@@ -85,6 +93,38 @@ def _group_hit(world: CollisionWorld, base: BaseState, arm: tuple[float, float],
     return world.first_hit([box], exclude | {carried.name}) is not None
 
 
+def _step_hit(world: CollisionWorld, x: float, y: float, theta: float, next_theta: float | None,
+              arm: tuple[float, float], carried: Carried | None, exclude: frozenset[str]) -> str | None:
+    """One step of a turn: what the tucked arm hits at ``theta``, or the held tool anywhere on its way to
+    ``next_theta`` (None: ``theta`` is the turn's last heading, whose tool the step before covered).
+
+    The arm's boxes are bloated by ARM_CLEARANCE_M, half of the most they move in a step (TURN_ARC_M), so
+    checked at every heading they cover the headings between. The held tool's hull is exact, not bloated:
+    checked only at the headings, it passed through the corner of a table between two of them (a property
+    test's world: the ladle hung beside the table top, below it, and the turn swung it 1.3 degrees into the
+    corner, 9 mm of arc between checks 2 cm apart). So the tool is checked over the step.
+    """
+    hits = []
+    hit = world.first_hit(robot_queries(BaseState(x, y, theta), arm, arm, aperture_m=aperture_of(carried)), exclude)
+    if hit:
+        hits.append(hit)
+    if carried is not None and next_theta is not None:
+        hit = world.first_hit(tool_turn_queries(x, y, theta, next_theta, carried, arm), exclude | {carried.name})
+        if hit:
+            hits.append(hit)
+    return min(hits) if hits else None
+
+
+def turn_headings(x: float, y: float, delta: float, from_theta: float, arm: tuple[float, float],
+                  carried: Carried | None) -> list[float]:
+    """The headings a turn is checked at: every ``step`` from ``from_theta`` (see TURN_ARC_M), both ends
+    included."""
+    radius = _turn_radius(x, y, arm, carried)[0]
+    step = min(TURN_STEP_RAD, TURN_ARC_M / max(radius, 1e-6))
+    n = max(1, math.ceil(abs(delta) / step))
+    return [from_theta + delta * i / n for i in range(n + 1)]
+
+
 def turn_hit(
     world: CollisionWorld,
     x: float,
@@ -100,31 +140,32 @@ def turn_hit(
 
     delta: the signed angle turned (to_theta is then ignored); default the short way to ``to_theta``.
 
-    The headings checked are every ``step`` from ``from_theta`` (see TURN_ARC_M). Nothing near the whole
-    disc the turn sweeps: none needs checking. Else they are taken in groups of TURN_GROUP: one test of
+    The turn is checked step by step (:func:`turn_headings`, :func:`_step_hit`). Nothing near the whole
+    disc the turn sweeps: none needs checking. Else the steps are taken in groups of TURN_GROUP: one test of
     the group's middle heading, its boxes bloated by as far as the group's other headings move them, rules
-    the whole group out when it touches nothing, so only groups near an obstacle are checked heading by
-    heading. The answer is the one checking every heading gives.
+    the whole group out when it touches nothing, so only groups near an obstacle are checked step by step.
+    The answer is the one checking every step gives.
     """
     delta = _angle_diff(from_theta, to_theta) if delta is None else delta
     radius, z_lo, z_hi = _turn_radius(x, y, arm, carried)
     skip = exclude | ({carried.name} if carried is not None else frozenset())
     if not world.any_near(np.array([x - radius, y - radius, z_lo]), np.array([x + radius, y + radius, z_hi]), skip):
         return None
-    step = min(TURN_STEP_RAD, TURN_ARC_M / max(radius, 1e-6))
-    n = max(1, math.ceil(abs(delta) / step))
-    headings = [from_theta + delta * i / n for i in range(n + 1)]
-    for start in range(0, n + 1, TURN_GROUP):
-        group = headings[start:start + TURN_GROUP]
-        if len(group) > 2:
-            middle = (group[0] + group[-1]) / 2
-            bloat = radius * abs(group[-1] - group[0]) / 2 + 1e-6
+    headings = turn_headings(x, y, delta, from_theta, arm, carried)
+    n = len(headings) - 1
+    for start in range(0, n, TURN_GROUP):
+        end = min(start + TURN_GROUP, n)  # the group's steps start..end-1 span headings[start]..headings[end]
+        if end - start > 1:
+            middle = (headings[start] + headings[end]) / 2
+            bloat = radius * abs(headings[end] - headings[start]) / 2 + 1e-6
             if not _group_hit(world, BaseState(x, y, middle), arm, carried, exclude, bloat):
                 continue
-        for theta in group:
-            hit = _static_hit(world, BaseState(x, y, theta), arm, carried, exclude)
+        for k in range(start, end):
+            hit = _step_hit(world, x, y, headings[k], headings[k + 1], arm, carried, exclude)
             if hit:
                 return hit
+        if end == n:
+            return _step_hit(world, x, y, headings[n], None, arm, carried, exclude)
     return None
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import shapely
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as hs
 
 from services.kernel import messages as m
@@ -70,8 +70,19 @@ def worlds(draw):
     return objects
 
 
+TOOL_THROUGH_A_TABLE_CORNER = [
+    box("table", 1.20703125, 1.8984375, (0.5625, 0.5625, 0.5), yaw=1.5),
+    box("ladle", 1.2771676162455976, 1.8934637905077396, (0.0546875, 0.0546875, 0.125), z=0.5, mass=0.2,
+        affordances=[{"name": "liquid", "manipulation": {"obj_pose": [0, 0, 0.04], "EE": [0, 0, 0.0]}}]),
+    box("pot", 1.0, 3.0, (0.4, 0.4, 0.25), shape="container", affordances=[{"name": "liquid", "has": True}]),
+]
+"""Found by this test (2026-12-18): the move's first turn swung the held ladle through the table's corner
+between two checked headings (services/motion/drive.py:_step_hit; tests/motion/test_turn_check.py)."""
+
+
 @settings(max_examples=examples(12), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(objects=worlds(), seed=hs.integers(0, 2**16))
+@example(objects=TOOL_THROUGH_A_TABLE_CORNER, seed=1357)
 def test_feasible_trajectories_are_collision_free_and_within_limits(objects, seed):
     w: m.MotionWorld = world(objects, robot=(0.5, 0.5, 0.0))
     for i, step in enumerate(
