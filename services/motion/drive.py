@@ -8,7 +8,8 @@ drive is a translation along +x: the arm boxes and the held tool sweep exactly t
 boxes (hulls) stretched forward. Turns are checked at steps small enough that the farthest
 point of the arm (or of the held tool) moves at most TURN_ARC_M between two checks: a fixed
 5 degrees let a stick reaching 0.75 m out sweep past a 3 cm ladle between checks (found by the
-simulator's contact judge, issue 19).
+simulator's contact judge, issue 19). The arm's boxes are bloated to cover the headings between checks; the
+held tool is exact, so it is checked over each step, as the hull of where it is at both ends.
 """
 
 from __future__ import annotations
