@@ -90,10 +90,11 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     if service == "planner":
         [watchdog] = [f for f in feedback if f.status == "stopped" and "watchdog" in f.reason]
         assert watchdog.command_id == STEP3, "the robot was stopped in step 3 while the planner was gone"
-        # on the logged clock: stopped after the kill, within the lockstep lead (1 s of sim time: the dead
-        # planner's last hold, and the probe's until the kill) and a tick or two, not just before the step's
-        # 22 s were over
-        assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 1_500_000_000, (
+        # on the logged clock: stopped after the kill within the lockstep's bound, not just before the step's
+        # 22 s were over. 0.1-0.5 s in runs here; at worst the probe's hold lets the simulator run its lead
+        # (1 s) and a report period (0.25 s) past the clock the probe last heard, and the dead planner's hold
+        # as much again: 2.5 s
+        assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 2_500_000_000, (
             (watchdog.header.stamp_ns - killed_at_ns) / 1e9)
         assert str(plans(log)[-1].steps[0]).startswith("move ladle"), "re-planned from the current state"
         # the restarted planner announced its scene again, and mocap did not forget what the bridge had said
