@@ -187,7 +187,8 @@ def test_an_obstacle_moved_onto_the_drive_path_is_seen_and_driven_around(tmp_pat
     # executive's reaction (a world state over the bus, a stop back) let the simulated robot drive on for
     # seconds; it reached the crate first in two runs of three, and the test ran at 2x real time. The
     # simulator now waits for mocap and for the executive of a running step (services.bus.follow): the crate
-    # is seen within 1 s of sim time of landing, over a metre ahead of the robot.
+    # is seen within the lockstep's bound (2 s of sim time at worst, tests/integration/test_reactive.py) of
+    # landing, while it is over a metre ahead of the robot.
     episode = run_up(path, log, "--event", "step1+3:move:crate:0.88,1.8,0")
     assert episode.code == 0, episode.why()
     plans = episode.of(m.PLAN)

@@ -24,7 +24,7 @@ def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
     # through mocap (240 Hz frames) to the executive and back as a stop before the drive's other 14.9 s of
     # sim time are over. At --speed 0 that was a race with the wall clock, and it ran at 1.5x real time; the
     # simulator now waits for mocap and for the executive of a running step (services.bus.follow), so the
-    # stop comes within the 1 s lockstep lead of sim time however loaded the machine is.
+    # stop comes within the lockstep's bound (below) however loaded the machine is.
     episode = run_up("soup_demo1", tmp_path / "L.mcap", "--event", "step1+4:move:ladle:1.25,3.1,0.6")
     assert episode.code == 0, episode.why()
     causes = plan_causes(episode)
