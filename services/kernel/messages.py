@@ -152,6 +152,11 @@ class WorldState(Message):
     index from 1. robot_stamp_ns is the stamp of the bridge's robot state that the arm and the held
     object come from (0: none yet): the frames and the robot state arrive on different keys, so a
     state stamped after a command ended may still carry the arm from before (see Executive._execute).
+    frame_stamp_ns is the stamp of the latest mocap frame whose poses it shows (0: its header's stamp,
+    as in logs from before the field). A state judged on a truth sample's contents or on a robot state
+    is stamped with that input's time, and the 240 Hz frames it shows may be a few milliseconds older:
+    interpolated between the last moving truth sample and the first at rest, they put a held ladle up to
+    0.1 mm short of where it stopped.
     """
 
     revision: int
@@ -162,6 +167,7 @@ class WorldState(Message):
     held: str | None = None
     held_loc: int | None = None
     robot_stamp_ns: int = 0
+    frame_stamp_ns: int = 0
 
 
 class WorldEvent(Message):

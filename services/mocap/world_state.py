@@ -295,7 +295,8 @@ class WorldStateEstimator:
                    for n in self._live_names()]
         return m.WorldState(revision=self.revision, robot=self.robot.base, arm=self.robot.arm,
                             objects=objects, facts=list(self.facts), held=self.robot.held,
-                            held_loc=self.robot.held_loc, robot_stamp_ns=self._robot_stamp_ns)
+                            held_loc=self.robot.held_loc, robot_stamp_ns=self._robot_stamp_ns,
+                            frame_stamp_ns=self._frame_ns or 0)
 
     def _structure(self, live: list[str]) -> tuple:
         """What makes a world state structurally new: what is held and where, which objects, tracked or not."""

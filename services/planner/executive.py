@@ -103,8 +103,14 @@ Ending = EpisodeEnd | Replan
 
 def made_after(at_ns: int) -> Callable[[m.WorldState], bool]:
     """Whether a world state is made of frames and a bridge state both stamped at or after ``at_ns``: one
-    that shows what the robot did up to then (a step's end, a stop), not a state heard before it."""
-    return lambda w: w.header.stamp_ns >= at_ns and w.robot_stamp_ns >= at_ns
+    that shows what the robot did up to then (a step's end, a stop), not a state heard before it.
+
+    Its own stamp is not enough: a state judged on the contents of the truth sample a step ended in shows
+    the 240 Hz frames before that sample, interpolated towards it. Two runs of demo 1 whose steps ended at
+    another phase of the frame grid planned the next step from a held ladle 0.1 mm apart, and sent
+    different commands."""
+    return lambda w: (w.header.stamp_ns >= at_ns and w.robot_stamp_ns >= at_ns
+                      and (w.frame_stamp_ns or w.header.stamp_ns) >= at_ns)
 
 
 def world_stamp(world: m.WorldState | None, default_ns: int) -> int:
