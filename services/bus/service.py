@@ -24,20 +24,27 @@ DROP_REPORT_PERIOD_S = 1.0
 
 
 def open_bus(service: str, args: argparse.Namespace, *, clock: Clock | None = None,
-             follow_sim_clock: bool = True) -> Bus:
-    """A Bus for ``service`` from the parsed bus flags; follows tamp/sim/clock unless given a clock."""
+             follow_sim_clock: bool = True, clock_from: m.Topic = m.SIM_CLOCK) -> Bus:
+    """A Bus for ``service`` from the parsed bus flags; follows the bridge's time base unless given a clock.
+
+    clock_from: tamp/sim/clock, or a topic the bridge stamps every tick that the service subscribes to
+    anyway (tamp/robot/state): its stamps are the same time, one message fewer per tick (Bus.follow_stamps).
+    """
     conf = build_config(options_from_args(args))
     if clock is None and follow_sim_clock:
         followed = FollowedClock()
         bus = Bus(service, conf, clock=followed)
-        bus.subscribe(m.SIM_CLOCK, lambda msg: followed.update(msg.sim_time_ns))
+        if clock_from is m.SIM_CLOCK:
+            bus.subscribe(m.SIM_CLOCK, lambda msg: followed.update(msg.sim_time_ns))
+        else:
+            bus.follow_stamps(clock_from, followed)
         return bus
     return Bus(service, conf, clock=clock)
 
 
 def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, threading.Event], None], *,
-                clock: Clock | None = None, follow_sim_clock: bool = True, linger_s: float = 0.0,
-                before_close: Callable[[], None] | None = None) -> int:
+                clock: Clock | None = None, follow_sim_clock: bool = True, clock_from: m.Topic = m.SIM_CLOCK,
+                linger_s: float = 0.0, before_close: Callable[[], None] | None = None) -> int:
     """Open the bus, call ``setup(bus, stop)``, declare health and block until SIGINT/SIGTERM or ``stop``.
 
     linger_s: keep the subscriptions open this long after the stop (the recorder uses it to
@@ -48,7 +55,7 @@ def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, th
     (no router at the endpoint, credentials or certificate refused).
     """
     try:
-        bus = open_bus(service, args, clock=clock, follow_sim_clock=follow_sim_clock)
+        bus = open_bus(service, args, clock=clock, follow_sim_clock=follow_sim_clock, clock_from=clock_from)
     except BusConfigError as exc:
         print(f"tamp {service}: {exc}", file=sys.stderr)
         return 2
@@ -61,6 +68,8 @@ def run_service(service: str, args: argparse.Namespace, setup: Callable[[Bus, th
             signal.signal(sig, lambda *_: stop.set())
     try:
         setup(bus, stop)
+        if unheard := bus.unheard_stamps():
+            raise RuntimeError(f"{service} follows the stamps of {', '.join(unheard)} but does not subscribe to it")
         bus.declare_health()
         last_total = -1
         while not stop.wait(DROP_REPORT_PERIOD_S):

@@ -19,7 +19,7 @@ from typing import Any
 import msgspec
 import zenoh
 
-from services.bus.clock import Clock, WallClock
+from services.bus.clock import Clock, FollowedClock, WallClock
 from services.bus.joined import declare_joined
 from services.bus.latest import LatestSamples
 from services.kernel import messages as m
@@ -95,6 +95,9 @@ class Bus:
         self._latest = LatestSamples(self.session)
         self._batches = threading.local()
         """Per thread: the puts held by an open :meth:`batch` block (absent or None: put at once)."""
+        self._stamp_clocks: dict[str, FollowedClock] = {}
+        """Key -> a clock every message subscribed on that key advances to its header's stamp."""
+        self._subscribed: set[str] = set()
 
     # -- publishing ---------------------------------------------------------
 
@@ -217,10 +220,26 @@ class Bus:
 
     # -- subscribing ----------------------------------------------------------
 
+    def follow_stamps(self, topic: m.Topic, clock: FollowedClock) -> None:
+        """Advance ``clock`` to the stamp of every message the service subscribes to on ``topic``.
+
+        Why: a service that hears the bridge's robot state every tick has the simulator's time in its stamps
+        (the tick's clock message and robot state carry the same time), and taking it from there spares it a
+        second message per tick on tamp/sim/clock. Subscribe to the topic before the clock is needed;
+        :meth:`unheard_stamps` names a followed topic nobody subscribed to.
+        """
+        self._stamp_clocks[topic.key] = clock
+
+    def unheard_stamps(self) -> list[str]:
+        """The keys :meth:`follow_stamps` was given that no subscription hears (their clock would stand still)."""
+        return sorted(set(self._stamp_clocks) - self._subscribed)
+
     def subscribe(self, topic: m.Topic, callback: Callback, *, key: str | None = None) -> None:
         """Call ``callback(msg)`` for every valid message on the topic; drop and count the rest."""
         key_expr = key or topic.key
         msg_type = topic.type
+        stamps = self._stamp_clocks.get(key_expr)
+        self._subscribed.add(key_expr)
 
         def on_sample(sample: zenoh.Sample) -> None:
             skey = str(sample.key_expr)
@@ -230,6 +249,8 @@ class Bus:
                 self.drops.count(skey)
                 log.warning("dropped malformed payload on %s: %s", skey, exc)
                 return
+            if stamps is not None:  # before the handler: what it publishes is stamped at this message or later
+                stamps.update(msg.header.stamp_ns)
             try:
                 callback(msg)
             except Exception:  # a bug in our handler must not kill the subscriber thread

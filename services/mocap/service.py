@@ -157,4 +157,5 @@ def _log_drops(pipeline: MocapPipeline, bus: Bus, stop: threading.Event) -> None
 def run(args: argparse.Namespace, config: MocapConfig) -> int:
     """Run the service until SIGINT/SIGTERM; returns the exit code."""
     clock = source_clock(config.source)
-    return run_service("mocap", args, setup(config), clock=clock)
+    # followed (sim): from the robot state every source subscribes to (Bus.follow_stamps), not tamp/sim/clock
+    return run_service("mocap", args, setup(config), clock=clock, clock_from=m.ROBOT_STATE)

@@ -74,7 +74,8 @@ def run_planner(args: argparse.Namespace) -> int:
             running["executive"].inputs.close()
             running["thread"].join(EXECUTIVE_JOIN_S)
 
-    code = run_service("planner", args, setup, before_close=end_the_episode)
+    # the time base from the robot state it hears every tick anyway (Bus.follow_stamps), not tamp/sim/clock
+    code = run_service("planner", args, setup, clock_from=m.ROBOT_STATE, before_close=end_the_episode)
     if code == 0 and args.exit_when_done:
         return 0 if outcome.get("state") == "succeeded" else 1
     return code
