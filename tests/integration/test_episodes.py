@@ -20,6 +20,7 @@ import zenoh
 from services.bus.config import BusOptions, build_config
 from services.bus.session import parse_attachment
 from services.kernel import messages as m
+from services.kernel.ids import execute_request_of
 from tests.integration.episode import REPO, Episode, LiveEpisode, rate_hz
 from tests.paper import DEMO1_PLAN, texts
 from tests.tiers import shipped
@@ -201,7 +202,21 @@ def test_two_runs_of_a_scene_give_identical_outputs(demo1, shipped_episode: Call
         return {c.command_id: m.encode(_without_header(c)) for c in ep.of(m.ROBOT_COMMAND) if "/p0/" in c.command_id}
 
     ca, cb = commands(first), commands(second)
-    assert ca and all(ca[k] == cb[k] for k in ca.keys() & cb.keys())
+    differ = sorted(k for k in ca.keys() & cb.keys() if ca[k] != cb[k])
+    assert ca and not differ, f"commands {differ} differ; the world each was planned from:\n" + "\n".join(
+        _world_difference(first, second, execute_request_of(k) or k) for k in differ)
+
+
+def _world_difference(first: Episode, second: Episode, request_id: str) -> str:
+    """What differs between the two runs' worlds of one execute request (field by field), for the message."""
+    def world(ep: Episode) -> m.MotionWorld | None:
+        return next((r.world for r in ep.of(m.MOTION_REQUEST) if r.request_id == request_id), None)
+
+    a, b = world(first), world(second)
+    if a is None or b is None:
+        return f"  {request_id}: asked in one run only"
+    return "\n".join(f"  {request_id} world.{name}: {getattr(a, name)!r} | {getattr(b, name)!r}"
+                     for name in a.__struct_fields__ if getattr(a, name) != getattr(b, name)) or f"  {request_id}: same"
 
 
 def _without_header(msg):
