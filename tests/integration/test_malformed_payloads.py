@@ -52,11 +52,12 @@ TARGETS = (m.ROBOT_COMMAND, m.MOTION_REQUEST, m.MOTION_REPLY, m.WORLD_STATE, m.W
 SUBSCRIBED: dict[str, set[str]] = {
     "bridge": {m.ROBOT_COMMAND.key},
     "motion": {m.MOTION_REQUEST.key, m.SIM_CLOCK.key},
-    "mocap": {m.SIM_TRUTH.key, m.ROBOT_STATE.key, m.SCENE.key, m.SIM_CLOCK.key},
+    "mocap": {m.SIM_TRUTH.key, m.ROBOT_STATE.key, m.SCENE.key},
     "planner": {m.WORLD_STATE.key, m.WORLD_EVENT.key, m.ROBOT_FEEDBACK.key, m.ROBOT_STATE.key,
-                m.MOTION_REPLY.key, m.SIM_CLOCK.key},
+                m.MOTION_REPLY.key},
 }
-"""What each service subscribes to (read from its service module), hence where it must count drops."""
+"""What each service subscribes to (read from its service module), hence where it must count drops. Mocap and
+the planner take the time base from the robot state's stamps (Bus.follow_stamps), not from tamp/sim/clock."""
 
 pytestmark = pytest.mark.integration
 
