@@ -2,12 +2,12 @@
 phase of mocap's 240 Hz frame grid against the 50 Hz truth the step ended on.
 
 Found in a full-suite run: two runs of demo 1 planned "move ladle loc1 pot loc1" from a held ladle 0.1 mm
-apart, and sent different commands. The grip had ended on the same truth in both, 20 ms later against the
-frame grid in one of them. That run took the world judged on the ending sample's contents: stamped at the
-sample, it showed the frame 3.3 ms before it, interpolated towards the ladle's rest pose. Here the real
-simulated mocap and pipeline see a ladle come to rest at each of the five phases a 20 ms tick takes on the
-grid, and the first world state the executive accepts as made after the end (``made_after``) must show the
-rest pose.
+apart, and sent different commands. The grip had ended on the same truth in both, at another phase of the
+frame grid in each (the first command was accepted a tick later in one run). One run took the world judged
+on the ending sample's contents: stamped at the sample, it showed the frame 3.3 ms before it, interpolated
+towards the ladle's rest pose. Here the real simulated mocap and pipeline see a ladle come to rest at each of
+the five phases a 20 ms tick takes on the grid, and the first world state the executive accepts as made
+after the end (``made_after``) must show the rest pose.
 """
 
 from __future__ import annotations
