@@ -40,7 +40,7 @@ def test_the_clock_is_at_the_stamp_before_the_handler_runs_and_never_goes_back()
             for stamp in (40 * MS, 30 * MS):  # a stamp from before (a log replayed onto the bus) does not win
                 bridge.publish(m.ROBOT_STATE, robot_state(), stamp_ns=stamp)
             assert done.wait(10.0), seen
-            assert all(stamp == 20 * MS for stamp, _ in seen[:-2])
+            assert all(pair == (20 * MS, 20 * MS) for pair in seen[:-2]), seen  # the clock was there already
             assert seen[-2:] == [(40 * MS, 40 * MS), (30 * MS, 40 * MS)]
             assert follower.clock.now_ns() == 40 * MS
         finally:
