@@ -25,12 +25,15 @@ unexport PYTHONDONTWRITEBYTECODE
 
 .PHONY: demo test test-fast test-integration test-stress setup lint bench clean
 
+# --no-compile: pip byte-compiles every module of every package it installs (rerun's, scipy's and their
+# tests), 19 of the 47 s of a fresh setup here; the modules a run imports (about 2 s of compiling) are
+# compiled on their first import instead and cached from then on (see PYTHONDONTWRITEBYTECODE below).
 $(BIN)/tamp: pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e ".[test]"
-	$(BIN)/pip install --quiet --no-deps "$(STRETCH_BODY)"
+	$(BIN)/pip install --quiet --no-compile -e ".[test]"
+	$(BIN)/pip install --quiet --no-compile --no-deps "$(STRETCH_BODY)"
 	@touch $(BIN)/tamp
 
 setup: $(BIN)/tamp
