@@ -277,6 +277,45 @@ def y_up_to_z_up(position: Sequence[float], orientation: Sequence[float]) -> tup
     return (float(x), float(-z), float(y)), _quat(rotated)
 
 
+@dataclass(frozen=True)
+class QuatRotation:
+    """A rotation held as scipy's Rotation holds it (its quaternion, normalised by ``from_quat``, not made
+    canonical), with the four operations the planner's simulated state uses, on Python floats.
+
+    Why: the planner carries a held object with the gripper through every checked step, and importing
+    scipy for that cost each planner process a third of a second of start-up. Each operation repeats
+    scipy's, so the results are its floats bit for bit (tests/kernel/test_pose.py).
+    """
+
+    q: Quat
+
+    @classmethod
+    def from_quat(cls, q: Sequence[float]) -> QuatRotation:
+        """Rotation.from_quat(q)."""
+        return cls(_unit(q))
+
+    @classmethod
+    def from_yaw(cls, yaw: float) -> QuatRotation:
+        """Rotation.from_euler("z", yaw)."""
+        return cls(_yaw_quat(yaw))
+
+    def inv(self) -> QuatRotation:
+        """Rotation.inv()."""
+        return QuatRotation(_inverse(self.q))
+
+    def __mul__(self, other: QuatRotation) -> QuatRotation:
+        """self * other: ``other`` first, then self (Rotation.__mul__)."""
+        return QuatRotation(_unit(_compose(self.q, other.q)))
+
+    def apply(self, vector: Sequence[float] | np.ndarray) -> np.ndarray:
+        """Rotation.apply(vector) for one vector (the matrix times it, through numpy's matmul as scipy's)."""
+        return np.array(_matrix_rows(self.q)) @ np.asarray(vector, dtype=float)
+
+    def as_quat(self) -> Quat:
+        """Rotation.as_quat() (not made canonical)."""
+        return self.q
+
+
 def wrap_angle(angle_rad: float) -> float:
     """An angle in (-pi, pi]."""
     wrapped = math.atan2(math.sin(angle_rad), math.cos(angle_rad))

@@ -11,31 +11,21 @@ effects.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from services.kernel.messages import ArmState, BaseState, MotionReply, MotionWorld, ObjectState, Pose
-from services.kernel.pose import scene_pose
+from services.kernel.pose import QuatRotation, scene_pose
 from services.kernel.scene import Scene
 from services.kernel.step import Step, loc_index
 from services.kernel.stretch import gripper_position
 from services.planner.symbolic_state import SymbolicState, initial_state
 
-if TYPE_CHECKING:  # imported where it is used: the planner process starts without scipy
-    from scipy.spatial.transform import Rotation
 
-
-def _rotation() -> type[Rotation]:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation
-
-
-def _gripper_frame(base: BaseState, arm: ArmState) -> tuple[np.ndarray, Rotation]:
+def _gripper_frame(base: BaseState, arm: ArmState) -> tuple[np.ndarray, QuatRotation]:
     """Gripper frame: origin at the gripper point, oriented like the base (the wrist is locked)."""
     point = np.asarray(gripper_position(base, arm.lift_m, arm.extension_m), dtype=float)
-    return point, _rotation().from_euler("z", base.theta)
+    return point, QuatRotation.from_yaw(base.theta)
 
 
 @dataclass
@@ -120,7 +110,7 @@ class SimState:
         origin, rot = _gripper_frame(self.robot, self.arm)
         pose = self.poses[obj]
         rel_pos = rot.inv().apply(np.asarray(pose.position) - origin)
-        rel_rot = rot.inv() * _rotation().from_quat(pose.orientation)
+        rel_rot = rot.inv() * QuatRotation.from_quat(pose.orientation)
         self.grasp_position = tuple(float(v) for v in rel_pos)
         self.grasp_rotation = tuple(float(v) for v in rel_rot.as_quat())
 
@@ -130,7 +120,7 @@ class SimState:
             return
         origin, rot = _gripper_frame(self.robot, self.arm)
         position = origin + rot.apply(np.asarray(self.grasp_position))
-        orientation = (rot * _rotation().from_quat(self.grasp_rotation)).as_quat()
+        orientation = (rot * QuatRotation.from_quat(self.grasp_rotation)).as_quat()
         self.poses[obj] = Pose(position=tuple(float(v) for v in position),
                                orientation=tuple(float(v) for v in orientation))
 

@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import msgspec
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from services.kernel import messages as m
 from services.kernel.allowed_contacts import Roles, handled_object, pushed_object
+from services.kernel.pose import rotation_matrix, rpy_matrix
 from services.kernel.robot_contacts import Overlap
 from services.kernel.scene import Scene, SceneObject
 from services.recorder.logfile import LoggedMessage
@@ -78,9 +78,12 @@ _UNPLACED = object()
 
 
 def pose_matrix(pose: m.Pose) -> np.ndarray:
-    """4x4 world transform of a bus pose (position, quaternion x, y, z, w)."""
+    """4x4 world transform of a bus pose (position, quaternion x, y, z, w).
+
+    kernel.pose's float arithmetic, scipy's matrix bit for bit: importing scipy cost every `tamp audit` a
+    quarter of a second."""
     out = np.eye(4)
-    out[:3, :3] = Rotation.from_quat(pose.orientation).as_matrix()
+    out[:3, :3] = rotation_matrix(pose.orientation)
     out[:3, 3] = pose.position
     return out
 
@@ -88,7 +91,7 @@ def pose_matrix(pose: m.Pose) -> np.ndarray:
 def scene_pose(obj: SceneObject) -> np.ndarray:
     """4x4 world transform of an object's scene pose (position, roll/pitch/yaw)."""
     out = np.eye(4)
-    out[:3, :3] = Rotation.from_euler("xyz", obj.pose.rpy).as_matrix()
+    out[:3, :3] = rpy_matrix(*obj.pose.rpy)
     out[:3, 3] = obj.pose.position
     return out
 

@@ -84,6 +84,24 @@ def test_frame_pose_is_scipys_for_rotation_products(q, yaw):
     assert frame.pose() == frame.pose()  # the second comes from the frame's cache
 
 
+@settings(max_examples=examples(400), deadline=None)
+@given(angles, quats, points, quats)
+def test_quat_rotation_is_scipys_rotation_for_what_the_sim_state_does_with_it(yaw, q, point, q2):
+    """Each operation, and the planner's carry of a held object (services.planner.sim_state): the gripper's
+    frame inverted onto the object's pose when gripped, composed back at the next arm pose."""
+    ours, theirs = p.QuatRotation.from_yaw(yaw), Rotation.from_euler("z", yaw)
+    assert same(ours.as_quat(), theirs.as_quat())
+    assert same(p.QuatRotation.from_quat(q).as_quat(), Rotation.from_quat(q).as_quat())
+    assert same(ours.inv().apply(point), theirs.inv().apply(np.asarray(point)))
+    assert same(ours.apply(point), theirs.apply(np.asarray(point)))
+    held = ours.inv() * p.QuatRotation.from_quat(q)
+    held_scipy = theirs.inv() * Rotation.from_quat(q)
+    assert same(held.as_quat(), held_scipy.as_quat())
+    later, later_scipy = p.QuatRotation.from_quat(q2), Rotation.from_quat(q2)
+    assert same((later * p.QuatRotation.from_quat(held.as_quat())).as_quat(),
+                (later_scipy * Rotation.from_quat(held_scipy.as_quat())).as_quat())
+
+
 def test_a_matrix_scipy_must_orthogonalise_goes_to_scipy():
     R = np.eye(3) * 1.001  # 0.1 % off: scipy finds the nearest rotation, the identity
     assert p._quat_of_matrix(R) is None

@@ -216,3 +216,23 @@ def test_replanning_checks_from_the_live_world(scene) -> None:
     assert result.status == "solved" and str(result.plan[0]) == "move ladle loc1 pot loc1"
     assert seen[0].robot == live.robot and seen[0].held == "ladle"
     assert next(o for o in seen[0].objects if o.name == "ladle").pose.position == (2.1, 2.2, 0.8)
+
+
+def test_the_planner_process_carries_a_held_object_without_importing_scipy() -> None:
+    """The planner service's modules and a grip-then-move through SimState leave scipy unimported: it cost
+    every planner process (one per episode) a third of a second of start-up (kernel.pose.QuatRotation)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; import services.planner.service; from services.kernel.scene_loader import load_scene; "
+            "from services.kernel.step import Step; from services.kernel.messages import ArmState, BaseState, "
+            "MotionReply; from services.planner.sim_state import SimState; "
+            "s = SimState.initial(load_scene('scenes/soup_demo1.json')); before = s.poses['ladle']; "
+            "steps = [Step.parse(t) for t in ('grip ladle loc1', 'move ladle loc1 bowl loc1')]; "
+            "[s.apply(t, MotionReply(request_id='r', step=t, feasible=True, end_robot=BaseState(2.0, 1.0, 0.5), "
+            "end_arm=ArmState(0.8, 0.2))) for t in steps]; "
+            "print(s.symbolic.held, s.poses['ladle'] != before, 'scipy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[2])
+    assert out.stdout.split() == ["ladle", "True", "False"], out.stdout + out.stderr
