@@ -110,7 +110,31 @@ def body_footprint(obj: SceneObject, pose: m.Pose) -> shapely.Polygon:
     return shapely.MultiPoint(xy).convex_hull.buffer(1e-3)
 
 
-def footprints(objects: dict[str, SceneObject], world: m.WorldState, ignore: set[str]) -> dict[str, shapely.Polygon]:
-    """The footprint of every body the world state shows, but those in ``ignore``."""
-    return {o.name: body_footprint(objects[o.name], o.pose) for o in world.objects
-            if o.name in objects and o.name not in ignore}
+FootprintMemo = dict[str, tuple[SceneObject, tuple[float, ...], tuple[float, ...], shapely.Polygon]]
+"""Per body, the object, position and orientation of its last footprint, and that footprint (see
+:func:`footprints`); the tuples, not the Pose, so a pose changed in place later cannot match."""
+
+
+def footprints(objects: dict[str, SceneObject], world: m.WorldState, ignore: set[str],
+               memo: FootprintMemo | None = None) -> dict[str, shapely.Polygon]:
+    """The footprint of every body the world state shows, but those in ``ignore``.
+
+    memo: a body whose object and pose are those of its last footprint there gets that footprint again.
+    The executive asks at every world state while a step runs (is the path still clear?), most bodies
+    stand still, and a footprint costs about 0.2 ms (eight points posed, a hull, a buffer): without it
+    they were a tenth of the planner's CPU in a demo-1 episode. One entry per body, so a noisy mocap
+    stream that changes every pose keeps it small.
+    """
+    out: dict[str, shapely.Polygon] = {}
+    for o in world.objects:
+        obj = objects.get(o.name)
+        if obj is None or o.name in ignore:
+            continue
+        kept = memo.get(o.name) if memo is not None else None
+        if kept is not None and kept[0] is obj and kept[1] == o.pose.position and kept[2] == o.pose.orientation:
+            out[o.name] = kept[3]
+            continue
+        out[o.name] = body_footprint(obj, o.pose)
+        if memo is not None:
+            memo[o.name] = (obj, o.pose.position, o.pose.orientation, out[o.name])
+    return out

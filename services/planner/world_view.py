@@ -15,7 +15,7 @@ import msgspec
 from services.kernel import messages as m
 from services.kernel.scene import Scene, SceneObject
 from services.kernel.step import Step
-from services.planner.swept_area import Sweep, footprints
+from services.planner.swept_area import FootprintMemo, Sweep, footprints
 
 RELEVANT_EVENTS = ("moved", "removed", "lost", "fact_removed")
 MOVED_REPLAN_M = 0.05
@@ -48,11 +48,12 @@ class PlanWatch:
     sweep: Sweep | None = None
     clear: set[str] = field(default_factory=set)
     objects: dict[str, SceneObject] = field(default_factory=dict)
+    footprints: FootprintMemo = field(default_factory=dict, repr=False, compare=False)
 
     def start_step(self, sweep: Sweep, world: m.WorldState, objects: dict[str, SceneObject]) -> None:
         """A step's trajectory begins: watch what it sweeps for bodies that come into it."""
         self.sweep, self.objects = sweep, objects
-        self.clear = set(sweep.bodies_entering(world.robot, footprints(objects, world, set())))
+        self.clear = set(sweep.bodies_entering(world.robot, footprints(objects, world, set(), self.footprints)))
 
     def end_step(self) -> None:
         self.sweep = None
@@ -63,7 +64,7 @@ class PlanWatch:
             return ""
         ignore = self.clear | {world.held or ""} | {name for name in step.objects
                                                      if step.handles(name) or step.pushes(name)}
-        entering = self.sweep.bodies_entering(world.robot, footprints(self.objects, world, ignore))
+        entering = self.sweep.bodies_entering(world.robot, footprints(self.objects, world, ignore, self.footprints))
         return f"path blocked by {entering[0]}" if entering else ""
 
     def objects_from(self, index: int) -> set[str]:

@@ -64,3 +64,20 @@ def test_the_object_a_grip_takes_and_the_held_one_do_not_block() -> None:
     watch.start_step(Sweep(start.robot, start.arm, m.Trajectory(arm=[(0.6, 0.3)])), start, objects)
     lifted = world(m.BaseState(0.5, 0.5, 0.0), ladle=(0.5, 0.1, 0.8))
     assert watch.path_blocked(lifted, watch.plan[0]) == ""
+
+
+def test_the_memo_gives_a_still_body_its_footprint_again_and_a_moved_one_a_new_one() -> None:
+    memo: dict = {}
+    robot = m.BaseState(1.8, 0.5, 0.0)
+    first = footprints({"crate": CRATE}, world(robot, crate=(2.1, 0.5, 0.0)), set(), memo)
+    again = footprints({"crate": CRATE}, world(robot, crate=(2.1, 0.5, 0.0)), set(), memo)
+    assert again["crate"] is first["crate"]
+    moved = footprints({"crate": CRATE}, world(robot, crate=(2.1, 0.9, 0.0)), set(), memo)
+    assert moved["crate"].equals(footprints({"crate": CRATE}, world(robot, crate=(2.1, 0.9, 0.0)), set())["crate"])
+    assert not moved["crate"].equals(first["crate"])
+    turned = world(robot, crate=(2.1, 0.9, 0.0))
+    turned.objects[0].pose.orientation = (0.0, 0.0, 0.3826834323650898, 0.9238795325112867)  # 45 degrees
+    x0, _, x1, _ = footprints({"crate": CRATE}, turned, set(), memo)["crate"].bounds
+    assert x1 - x0 > 0.4, "a square of 0.3 m turned by 45 degrees spans 0.42 m"
+    other = msgspec.structs.replace(CRATE, properties=msgspec.structs.replace(CRATE.properties, length=0.6))
+    assert footprints({"crate": other}, turned, set(), memo)["crate"].area > moved["crate"].area * 1.5
