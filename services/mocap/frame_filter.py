@@ -58,6 +58,8 @@ class FrameFilter:
         self.known = None if known_bodies is None else frozenset(known_bodies)
         self.drops = drops or DropCounts()
         self.last_stamp_ns: int | None = None
+        self._passed: dict[str, tuple[tuple[float, ...], tuple[float, ...], float]] = {}
+        """Per body name, the position, orientation and error of the last tracked pose that passed."""
 
     def set_known_bodies(self, names: Iterable[str] | None) -> None:
         """Change the names allowed through (a new scene arrived)."""
@@ -70,11 +72,18 @@ class FrameFilter:
         if not body.tracked:
             return m.RigidBody(name=body.name, id=body.id, pose=m.Pose(position=(0.0, 0.0, 0.0),
                                orientation=IDENTITY_QUAT), tracked=False, error_m=0.0), None
-        values = (*body.pose.position, *body.pose.orientation, body.error_m)
+        pose = body.pose
+        seen = (pose.position, pose.orientation, body.error_m)
+        if self._passed.get(body.name) == seen:
+            # the values that passed last time (a body standing still: most of them, in most frames) pass
+            # again; comparing the tuples, which are often the very same objects, costs a fraction of the checks
+            return body, None
+        values = (*pose.position, *pose.orientation, body.error_m)
         if not all(map(math.isfinite, values)):  # map, not a generator: this runs per body at 240 Hz
             return None, NOT_FINITE
-        if abs(quat_norm(body.pose.orientation) - 1.0) > QUATERNION_TOLERANCE:
+        if abs(quat_norm(pose.orientation) - 1.0) > QUATERNION_TOLERANCE:
             return None, NON_UNIT_QUATERNION
+        self._passed[body.name] = seen
         return body, None
 
     def accept(self, frame: Frame) -> Frame | None:

@@ -37,6 +37,19 @@ def test_bad_body_dropped_rest_passes(case):
     assert filt.drops.snapshot() == {reason: 1}
 
 
+@pytest.mark.parametrize("case", sorted(set(BAD_BODIES) - {"unknown name"}))
+def test_a_bad_body_is_dropped_after_the_same_body_passed_good_and_good_passes_again(case):
+    """The filter passes a body whose values are those that passed last time without checking them again
+    (most bodies stand still): a bad pose after a good one must still be checked, and dropped."""
+    bad, reason = BAD_BODIES[case]
+    good = body(bad.name, (0.5, 0.5, 0.5))
+    filt = ff.FrameFilter(["ladle", "stretch"])
+    frames = [good, good, bad, good, bad]
+    kept = [filt.accept(Frame(stamp_ns=(i + 1) * MS, number=i, bodies=[b])) for i, b in enumerate(frames)]
+    assert [k is not None for k in kept] == [True, True, False, True, False]
+    assert filt.drops.snapshot() == {reason: 2}
+
+
 @pytest.mark.parametrize("second_stamp", [5 * MS, 10 * MS], ids=["backwards", "repeated"])
 def test_time_not_advancing_drops_the_frame(second_stamp):
     filt = ff.FrameFilter(["bowl"])
