@@ -48,12 +48,12 @@ class PlanWatch:
     sweep: Sweep | None = None
     clear: set[str] = field(default_factory=set)
     objects: dict[str, SceneObject] = field(default_factory=dict)
-    footprints: FootprintMemo = field(default_factory=dict, repr=False, compare=False)
+    footprint_memo: FootprintMemo = field(default_factory=dict, repr=False, compare=False)
 
     def start_step(self, sweep: Sweep, world: m.WorldState, objects: dict[str, SceneObject]) -> None:
         """A step's trajectory begins: watch what it sweeps for bodies that come into it."""
         self.sweep, self.objects = sweep, objects
-        self.clear = set(sweep.bodies_entering(world.robot, footprints(objects, world, set(), self.footprints)))
+        self.clear = set(sweep.bodies_entering(world.robot, footprints(objects, world, set(), self.footprint_memo)))
 
     def end_step(self) -> None:
         self.sweep = None
@@ -64,7 +64,7 @@ class PlanWatch:
             return ""
         ignore = self.clear | {world.held or ""} | {name for name in step.objects
                                                      if step.handles(name) or step.pushes(name)}
-        entering = self.sweep.bodies_entering(world.robot, footprints(self.objects, world, ignore, self.footprints))
+        entering = self.sweep.bodies_entering(world.robot, footprints(self.objects, world, ignore, self.footprint_memo))
         return f"path blocked by {entering[0]}" if entering else ""
 
     def objects_from(self, index: int) -> set[str]:
