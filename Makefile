@@ -12,9 +12,12 @@ STRETCH_BODY ?= hello-robot-stretch-body==0.7.31
 # stretch_body without its dependencies (cameras, open3d, GUIs): the tests run its real classes over
 # emulated hardware and need only the pure-Python modules listed in pyproject's test extra.
 
-# pytest-xdist workers (one per core). --dist loadgroup keeps the tests that share the shipped scenes'
-# episodes (xdist_group "shipped", tests/conftest.py) on one worker, so each episode runs once.
-WORKERS ?= auto
+# pytest-xdist workers: one more than the cores. An episode's processes spend part of their time waiting
+# on each other (the lockstep, start-up, the idle robot's real-time ticks), so with one worker per core
+# 1.75 of 2 cores were busy; with three, 1.94 (the whole suite, back to back: 374 s against 339 s, the
+# same CPU). --dist loadgroup keeps the tests that share the shipped scenes' episodes (xdist_group
+# "shipped", tests/conftest.py) on one worker, so each episode runs once.
+WORKERS ?= $(shell echo $$(( $$(nproc) + 1 )))
 PYTEST := $(BIN)/python -m pytest -q -n $(WORKERS) --dist loadgroup --durations=15
 STRESS_CPUS ?= $(shell nproc)
 
