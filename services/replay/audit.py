@@ -29,7 +29,7 @@ import numpy as np
 
 from services.kernel import messages as m
 from services.kernel.allowed_contacts import Roles, handled_object, pushed_object
-from services.kernel.pose import rotation_matrix, rpy_matrix
+from services.kernel.pose import transform_from_object_pose, transform_from_pose
 from services.kernel.robot_contacts import Overlap
 from services.kernel.scene import Scene, SceneObject
 from services.recorder.logfile import LoggedMessage
@@ -75,25 +75,6 @@ class AuditResult:
 
 
 _UNPLACED = object()
-
-
-def pose_matrix(pose: m.Pose) -> np.ndarray:
-    """4x4 world transform of a bus pose (position, quaternion x, y, z, w).
-
-    kernel.pose's float arithmetic, scipy's matrix bit for bit: importing scipy cost every `tamp audit` a
-    quarter of a second."""
-    out = np.eye(4)
-    out[:3, :3] = rotation_matrix(pose.orientation)
-    out[:3, 3] = pose.position
-    return out
-
-
-def scene_pose(obj: SceneObject) -> np.ndarray:
-    """4x4 world transform of an object's scene pose (position, roll/pitch/yaw)."""
-    out = np.eye(4)
-    out[:3, :3] = rpy_matrix(*obj.pose.rpy)
-    out[:3, 3] = obj.pose.position
-    return out
 
 
 def tool_tip(obj: SceneObject, loc: int | None, pose: np.ndarray) -> np.ndarray | None:
@@ -180,7 +161,7 @@ class ContactAudit:
         self.contacts = SceneContacts(scene)
         self.objects = {o.name: o for o in scene.objects}
         self.commands: dict[str, m.RobotCommand] = {}
-        self.poses: dict[str, np.ndarray | None] = {o.name: scene_pose(o) for o in scene.objects}
+        self.poses: dict[str, np.ndarray | None] = {o.name: transform_from_object_pose(o.pose) for o in scene.objects}
         self._matrices: dict[str, tuple[m.Pose, np.ndarray]] = {}
         self._placed: dict[str, np.ndarray | None] = {}
         self.tracked: set[str] = set()
@@ -191,11 +172,11 @@ class ContactAudit:
         self._last_found: list[Overlap] = []
 
     def _matrix(self, name: str, pose: m.Pose) -> np.ndarray:
-        """pose_matrix, kept per body while its pose stays the same: most bodies stand still in most of
-        a log's samples, and scipy's Rotation per body per sample was most of an audit's time."""
+        """transform_from_pose, kept per body while its pose stays the same: most bodies stand still in most
+        of a log's samples, and a matrix per body per sample was most of an audit's time."""
         kept = self._matrices.get(name)
         if kept is None or kept[0] != pose:
-            kept = self._matrices[name] = (pose, pose_matrix(pose))
+            kept = self._matrices[name] = (pose, transform_from_pose(pose))
         return kept[1]
 
     def add_stamp(self, stamp_ns: int, messages: Iterable[LoggedMessage]) -> list[ContactChange]:

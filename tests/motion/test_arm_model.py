@@ -21,10 +21,10 @@ import pytest
 from services.kernel import messages as m
 from services.kernel import stretch as st
 from services.kernel.allowed_contacts import Roles
+from services.kernel.pose import transform_from_pose
 from services.kernel.stretch_urdf import stretch_model
 from services.motion.arm import ROBOT_PARTS, robot_queries
 from services.motion.motion_planner import plan_motion
-from services.replay.audit import pose_matrix
 from services.robot_bridge.contact import RobotPose, SceneContacts
 
 MODEL = stretch_model()
@@ -100,7 +100,7 @@ def _urdf_collisions(request: m.MotionRequest, base: list[tuple[float, float, fl
     """What the URDF Stretch, arm tucked at ``tuck`` and the cup in its fingers, touches on those turns."""
     world = request.world
     contacts = SceneContacts(world.scene)
-    poses = {o.name: pose_matrix(o.pose) for o in world.objects}
+    poses = {o.name: transform_from_pose(o.pose) for o in world.objects}
     for name, pose in poses.items():
         contacts.set_pose(name, pose)
     start = world.robot
