@@ -364,6 +364,7 @@ def arm_waypoints(
     exclude: frozenset[str] = frozenset(),
     rise_base: BaseState | None = None,
     rise_memo: dict[float, str | None] | None = None,
+    goal_clear: bool = False,
 ) -> ArmResult:
     """GENERATEARMWP from the base position ``base`` (its heading is replaced by the one returned).
 
@@ -378,6 +379,8 @@ def arm_waypoints(
     drives, so the rise is checked there and the raised arm is checked on arrival.
     rise_memo: a dict the caller passes to every sample with the same rise_base and
     start_arm; rise checks do not depend on the sample, so they are computed once.
+    goal_clear: the caller has found the goal configuration clear with ``exclude`` (and, for a
+    "place", the target entered by the tip only), a check at least as strict as the first one here.
     """
     if case == "retract":
         return retract_waypoints(base, start_arm, collision_world, carried=carried, exclude=exclude)
@@ -391,8 +394,8 @@ def arm_waypoints(
     # The lowering ends in the goal configuration: if that touches something, no lift height helps, and
     # the lift search (most of a failing sample's time: a tool too long for a pot fails so at most base
     # poses around it) is not needed to say so.
-    hit = segment_hit(collision_world, turned, (z_goal, d_goal), (z_goal, d_goal), carried, lower_exclude,
-                      tip_only=tip_only)
+    hit = None if goal_clear else segment_hit(collision_world, turned, (z_goal, d_goal), (z_goal, d_goal),
+                                              carried, lower_exclude, tip_only=tip_only)
     if hit is not None:
         return ArmResult(False, [], f"lowering to {z_goal:.2f} m hits {hit}", theta, "arm_collision", hit)
     z_clear = clear_height(collision_world, turned, start_arm, z_goal, d_goal, carried, exclude, rise_base,
@@ -489,6 +492,10 @@ def clear_height(
             return k
         lo, hi = k, len(levels)
         bottom = float(query.lo[2]) - levels[k]
+        top = hi - 1
+        if top > k and bottom + levels[top] <= collision_world.top_of(part) + 1e-9 and (
+                (moved := volume(levels[top], index)) is not None and collision_world.touches(moved, part)):
+            return top  # touching at both ends of the interval: at every height between
         while hi - lo > 1:  # past where the volume's bottom clears the part's top nothing touches
             mid = (lo + hi) // 2
             if bottom + levels[mid] > collision_world.top_of(part) + 1e-9:

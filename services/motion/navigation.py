@@ -181,19 +181,22 @@ class BasePoseSearch:
         return out
 
     def reach_from(self, base: BaseState, rise_base: BaseState | None = None,
-                   aims: list[np.ndarray] | None = None) -> ArmResult:
+                   aims: list[np.ndarray] | None = None, clear_from: int | None = None) -> ArmResult:
         """GENERATEARMWP at ``base``, aim by aim until one works.
 
         aims None: the preferred point and the points further from the robot, the next one tried only
         while the gripper hits the target container (the first pass); else exactly ``aims``, all tried.
+        clear_from: the aims from this index on have had their goal configuration found clear
+        (``_clear_aims``), so GENERATEARMWP need not check it again.
         """
         if not self.aligned(np.array([[base.x, base.y]]))[0]:
             reason = f"{self.target.name}'s long side does not run along the arm from here"
             self.tally.note("reach", "", reason)
             return ArmResult(False, [], self.tally.reasons[("reach", "")], base.theta, "reach")
         first: ArmResult | None = None
-        for aim_at in aims if aims is not None else self.aims(base):
-            res = self._arm(base, aim_at, self.start_arm, rise_base)
+        for index, aim_at in enumerate(aims if aims is not None else self.aims(base)):
+            goal_clear = clear_from is not None and index >= clear_from
+            res = self._arm(base, aim_at, self.start_arm, rise_base, goal_clear)
             if res.reachable:
                 self.goal_used = aim_at
                 return res
@@ -205,11 +208,12 @@ class BasePoseSearch:
         return first
 
     def _arm(self, base: BaseState, aim_at: np.ndarray, start_arm: tuple[float, float],
-             rise_base: BaseState | None = None) -> ArmResult:
+             rise_base: BaseState | None = None, goal_clear: bool = False) -> ArmResult:
         return arm_waypoints(
             base, self.tip, aim_at, self.snap.derived.collision, "place" if self.case == "place" else "reach",
             start_arm=start_arm, carried=self.carried, target=None if self.case == "above" else self.target.name,
             exclude=self.exclude, rise_base=rise_base, rise_memo=self.rise_memo if rise_base else None,
+            goal_clear=goal_clear,
         )
 
     # -- driving there with the arm tucked --------------------------------------------------
@@ -367,20 +371,26 @@ class BasePoseSearch:
         layer = None if self.target.region is None else self.target.region.layer(self.target.region.top_z())
         for x, y in positions:
             self.tried += 1
-            aims = self._clear_aims(BaseState(float(x), float(y), current.theta), layer)
+            aims, clear_from = self._clear_aims(BaseState(float(x), float(y), current.theta), layer)
             if not aims:
                 continue
-            motion = self.from_position(float(x), float(y), aims)
+            motion = self.from_position(float(x), float(y), aims, clear_from)
             if motion is not None:
                 return motion
         return None
 
-    def _clear_aims(self, base: BaseState, layer: np.ndarray | None) -> list[np.ndarray]:
+    def _clear_aims(self, base: BaseState, layer: np.ndarray | None) -> tuple[list[np.ndarray], int]:
         """The aims from ``base`` whose end configuration is within the joints' ranges and touches
-        nothing it may not (a cheap test before the lift search; the preferred point always stays)."""
+        nothing it may not (a cheap test before the lift search; the preferred point always stays),
+        and the index from which on they are the layer's points this test found clear.
+
+        The test is GENERATEARMWP's first check for a "place" or "above" and stricter than it for a
+        "reach" (which also ignores the target): the lift search is told, and does not repeat it
+        (half the checks of a lattice search that fails everywhere, corpus seed 1011's)."""
         if layer is None:
-            return [self.goal]
+            return [self.goal], 1
         out = self.aims(base, wide=True)
+        clear_from = len(out)
         tip_only = self.target.name if self.case == "place" else None
         for aim_at in layer:
             goal = goal_joints(base, self.tip, aim_at)
@@ -390,11 +400,12 @@ class BasePoseSearch:
             if segment_hit(self.snap.derived.collision, BaseState(base.x, base.y, theta), (z, d), (z, d),
                            self.carried, self.exclude, tip_only=tip_only) is None:
                 out.append(aim_at)
-        return out
+        return out, clear_from
 
-    def from_position(self, x: float, y: float, aims: list[np.ndarray] | None = None) -> Motion | None:
+    def from_position(self, x: float, y: float, aims: list[np.ndarray] | None = None,
+                      clear_from: int | None = None) -> Motion | None:
         current = self.snap.base
-        res = self.reach_from(BaseState(x, y, current.theta), rise_base=current, aims=aims)
+        res = self.reach_from(BaseState(x, y, current.theta), rise_base=current, aims=aims, clear_from=clear_from)
         self.snap.samples.append((x, y, res.theta))
         if not res.reachable:
             return None
