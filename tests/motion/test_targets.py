@@ -107,3 +107,32 @@ def test_an_arm_that_cannot_retract_fails_at_the_start_with_stage_retract():
     reply = plan_motion(request("gofromto idle loc1 cup loc1", w))
     assert not reply.feasible and reply.stage == "retract", (reply.stage, reply.reason)
     assert "cannot retract before driving" in reply.reason
+
+
+
+def test_the_aims_the_lattice_search_found_clear_get_the_same_answer_without_their_goal_check_repeated():
+    """BasePoseSearch._clear_aims checks each opening point's goal configuration and tells GENERATEARMWP,
+    which then skips its own first check (the lowering's end): sound only while the lattice's check is at
+    least as strict. Around the pot (a post taller than the lift beside it, so that the arm cannot reach over
+    from everywhere), each aim it passed gets the same answer from arm_waypoints with its check as without."""
+    post = box("post", 2.75, 2.45, (0.3, 0.3, 1.5), mass=50.0)
+    replies = _run([*_issue_world(), post], STEPS[:3])
+    move = replies[2]
+    assert move.feasible, move.reason
+    derived = derive_world(move.request.world)
+    search = navigation.BasePoseSearch(Snapshot(move.request, derived), tip_target(derived.geoms["pot"], 1), "place")
+    region = search.target.region
+    current = search.snap.base
+    positions = navigation.lattice_positions(
+        navigation.reachable_region(derived.free_space, (current.x, current.y)), search.goal, search.reach_band(),
+        (current.x, current.y))
+    answers = []
+    for x, y in positions[::25]:
+        base = navigation.BaseState(float(x), float(y), current.theta)
+        aims, clear_from = search._clear_aims(base, region.layer(region.top_z()))
+        for aim_at in aims[clear_from::9]:
+            skipped = search._arm(base, aim_at, search.start_arm, current, goal_clear=True)
+            checked = search._arm(base, aim_at, search.start_arm, current, goal_clear=False)
+            assert skipped == checked, (x, y, aim_at)
+            answers.append(checked.reachable)
+    assert len(answers) > 30 and any(answers) and not all(answers), (len(answers), sum(answers))
