@@ -33,7 +33,7 @@ import shapely
 
 from services.kernel import messages as m
 from services.kernel import stretch as st
-from services.motion.arm import segment_hit
+from services.motion.arm import robot_queries, segment_hit, tool_queries
 from services.motion.drive import TURN_ARC_M, TURN_STEP_RAD, _static_hit
 from services.motion.navigation import pre_retract
 from services.motion.roadmap import reachable_region
@@ -70,12 +70,26 @@ class Lattice:
         shapely.prepare(self.region)
         self.skip = problem.exclude
         self.turn_step = min(TURN_STEP_RAD, TURN_ARC_M / _reach_m(problem, arm))
+        self.disc = _turn_disc(problem, arm)
+        self.open: dict[tuple[float, float], bool] = {}
+
+    def _in_the_open(self, x: float, y: float) -> bool:
+        """Whether no obstacle's bounding box comes near the disc the tucked arm turns in at (x, y): every
+        heading there is clear (each pose's volumes lie inside that box, so the per-pose checks' broad phase
+        finds nothing), and a turn need not be checked pose by pose. Most of the lattice is such floor."""
+        if (x, y) not in self.open:
+            radius, z_lo, z_hi = self.disc
+            self.open[(x, y)] = not self.world.any_near(np.array([x - radius, y - radius, z_lo]),
+                                                        np.array([x + radius, y + radius, z_hi]), self.skip)
+        return self.open[(x, y)]
 
     def xy(self, i: int, j: int) -> tuple[float, float]:
         return self.start.x + i * LATTICE_M, self.start.y + j * LATTICE_M
 
     def _turn_clear(self, x: float, y: float, a: float, b: float) -> bool:
         """Turning in place from heading a by the signed angle b - a (not wrapped) touches nothing."""
+        if self._in_the_open(x, y):
+            return True
         n = max(1, math.ceil(abs(b - a) / self.turn_step))
         return all(_static_hit(self.world, m.BaseState(x, y, a + (b - a) * k / n), self.arm,
                                self.problem.carried, self.skip) is None for k in range(n + 1))
@@ -106,6 +120,20 @@ def _reach_m(problem: Problem, arm: tuple[float, float]) -> float:
         verts = problem.carried.vertices_m[:, :2] + st.gripper_in_base(*arm)[:2]
         reach = max(reach, float(np.max(np.hypot(verts[:, 0], verts[:, 1]))))
     return max(reach, 1e-3)
+
+
+def _turn_disc(problem: Problem, arm: tuple[float, float]) -> tuple[float, float, float]:
+    """(radius, z_lo, z_hi): the tucked arm's and the held tool's volumes (as _static_hit checks them, at
+    heading 0 about the origin) lie within this radius of the base centre at any heading, between these
+    heights: the farthest corner of their bounding boxes."""
+    base = m.BaseState(0.0, 0.0, 0.0)
+    carried = problem.carried
+    aperture = carried.aperture_m if carried is not None else st.GRIPPER_MAX_M
+    queries = robot_queries(base, arm, arm, aperture_m=aperture)
+    if carried is not None:
+        queries += tool_queries(base, carried, arm, arm)
+    corners = [math.hypot(x, y) for q in queries for x in (q.lo[0], q.hi[0]) for y in (q.lo[1], q.hi[1])]
+    return max(corners), min(float(q.lo[2]) for q in queries), max(float(q.hi[2]) for q in queries)
 
 
 def goal_aims(problem: Problem, start: m.BaseState) -> dict[tuple[int, int], list[np.ndarray]]:
