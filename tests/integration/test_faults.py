@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
 
 from services.kernel import messages as m
 from services.kernel.ids import PlanIds
@@ -58,8 +57,8 @@ def run_and_kill(service: str, log: Path) -> tuple[Episode, int]:
         live.close()
 
 
-def plans(log: Path) -> list[m.PlanMsg]:
-    return [m.decode(x.data, m.PlanMsg) for x in read_messages(log) if x.topic == m.PLAN.key]
+def plans(episode: Episode) -> list[m.PlanMsg]:
+    return episode.of(m.PLAN)
 
 
 ROUTER_FLAKE = pytest.mark.xfail(strict=False, reason=(
@@ -83,10 +82,9 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
     assert episode.lockstep_stalls() == [], "a dead follower held the simulator until it was let go"
     if service != "router":
         # the recorder stayed up and connected: the log of the whole episode has nothing missing
-        with open(log, "rb") as f:
-            stats = next(dict(r.metadata) for r in make_reader(f).iter_metadata() if r.name == "tamp.recorder")
+        stats = episode.metadata()["tamp.recorder"]
         assert stats["gaps"] == "0" and stats["dropped_backlog"] == "0", stats
-    feedback = [m.decode(x.data, m.RobotFeedback) for x in read_messages(log) if x.topic == m.ROBOT_FEEDBACK.key]
+    feedback = episode.of(m.ROBOT_FEEDBACK)
     if service == "planner":
         [watchdog] = [f for f in feedback if f.status == "stopped" and "watchdog" in f.reason]
         assert watchdog.command_id == STEP3, "the robot was stopped in step 3 while the planner was gone"
@@ -96,26 +94,25 @@ def test_episode_survives_a_killed_service(tmp_path: Path, service: str) -> None
         # as much again: 2.5 s
         assert killed_at_ns <= watchdog.header.stamp_ns < killed_at_ns + 2_500_000_000, (
             (watchdog.header.stamp_ns - killed_at_ns) / 1e9)
-        assert str(plans(log)[-1].steps[0]).startswith("move ladle"), "re-planned from the current state"
+        assert str(plans(episode)[-1].steps[0]).startswith("move ladle"), "re-planned from the current state"
         # the restarted planner announced its scene again, and mocap did not forget what the bridge had said
         # (services.mocap.pipeline.MocapPipeline.set_scene): no state without the robot after one with it
-        stamps = [m.decode(x.data, m.WorldState).robot_stamp_ns for x in read_messages(log)
-                  if x.topic == m.WORLD_STATE.key]
+        stamps = [state.robot_stamp_ns for state in episode.of(m.WORLD_STATE)]
         first = next(i for i, stamp in enumerate(stamps) if stamp)
         assert 0 not in stamps[first:], "a world state forgot the robot"
     if service == "motion":
         # the executive cannot re-check a changing world without motion: the robot waits at rest
         assert any(f.status == "stopped" and f.command_id == STEP3 for f in feedback), (
             "the robot was stopped in step 3 while motion was gone")
-        last = plans(log)[-1]
+        last = plans(episode)[-1]
         assert "motion lost" in last.cause and str(last.steps[0]).startswith("move ladle"), last
     if service == "bridge":
         # the simulated world survived its simulator: the restarted bridge still holds the ladle
-        states = [m.decode(x.data, m.RobotState) for x in read_messages(log) if x.topic == m.ROBOT_STATE.key]
+        states = episode.of(m.ROBOT_STATE)
         restarted = [i for i in range(1, len(states)) if states[i].header.seq < states[i - 1].header.seq]
         assert restarted, "the bridge's sequence restarted"
         assert states[restarted[0]].held == "ladle"
-        replans = plans(log)
+        replans = plans(episode)
         assert len(replans) >= 2 and str(replans[-1].steps[0]).startswith("move ladle"), [p.steps for p in replans]
         assert "bridge" in replans[-1].cause, replans[-1].cause
 
