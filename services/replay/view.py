@@ -29,7 +29,7 @@ def build_view(messages: list[LoggedMessage], rec: rr.RecordingStream, rate_hz: 
         try:
             view.log_contacts(audit_messages(messages, view.scene).overlaps)
         except Exception as exc:  # a scene the contact check cannot build (say, a missing mesh)
-            rec.log("logs/view", rr.TextLog(f"no contact check: {exc}", level=rr.TextLogLevel.WARN))
+            view.log("logs/view", rr.TextLog(f"no contact check: {exc}", level=rr.TextLogLevel.WARN))
     return view
 
 

@@ -116,6 +116,22 @@ class EpisodeView:
     _contacts: set[int] = field(default_factory=set)
     _shown: dict[str, tuple[float, ...]] = field(default_factory=dict)
     _contact_parts: dict[int, str] = field(default_factory=dict)
+    _when: tuple[int, int] | None = None
+    """The (sim, receive) time of the message being drawn, not yet set on the recording (see ``log``)."""
+
+    def log(self, path: str, entity: Any, static: bool = False) -> None:
+        """``rec.log`` at the time of the message being drawn.
+
+        The time is set on the recording at the message's first log call, not when the message comes: most
+        messages log nothing (the mocap frames between two of the view's, a state at rest) and setting two
+        timelines for each of them was an eighth of `tamp view`'s time.
+        """
+        if self._when is not None:
+            sim_ns, log_ns = self._when
+            self._when = None
+            self.rec.set_time(SIM_TIMELINE, duration=np.timedelta64(sim_ns, "ns"))
+            self.rec.set_time(LOG_TIMELINE, timestamp=np.datetime64(log_ns, "ns"))
+        self.rec.log(path, entity, static=static)
 
     # -- dispatch -----------------------------------------------------------------------
 
@@ -125,13 +141,12 @@ class EpisodeView:
             self.add(logged)
         except Exception as exc:
             self.skipped += 1
-            self.rec.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: not shown ({exc})",
-                                                 level=rr.TextLogLevel.WARN))
+            self.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: not shown ({exc})",
+                                             level=rr.TextLogLevel.WARN))
 
     def add(self, logged: LoggedMessage) -> None:
         """Log one message at its sim time (publish stamp) and receive time."""
-        self.rec.set_time(SIM_TIMELINE, duration=np.timedelta64(logged.publish_time_ns, "ns"))
-        self.rec.set_time(LOG_TIMELINE, timestamp=np.datetime64(logged.log_time_ns, "ns"))
+        self._when = (logged.publish_time_ns, logged.log_time_ns)
         topic = m.topic_for_key(logged.topic)
         if topic is None or logged.message_encoding != "json":
             return  # foxglove transforms duplicate the poses the JSON messages carry
@@ -141,8 +156,8 @@ class EpisodeView:
         try:
             msg = m.decode(logged.data, topic.type)
         except (msgspec.ValidationError, msgspec.DecodeError) as exc:
-            self.rec.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: undecodable ({exc})",
-                                                 level=rr.TextLogLevel.WARN))
+            self.log("logs/view", rr.TextLog(f"{logged.topic} seq {logged.seq}: undecodable ({exc})",
+                                             level=rr.TextLogLevel.WARN))
             return
         handler(self, msg, logged)
 
@@ -159,21 +174,21 @@ class EpisodeView:
     def on_scene(self, msg: m.SceneMsg, logged: LoggedMessage) -> None:
         scene = msg.scene
         self.scene = scene
-        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         boundary = [(x, y, 0.0) for x, y in scene.environment.boundary]
-        self.rec.log("world/environment/boundary",
-                     rr.LineStrips3D([[*boundary, boundary[0]]], colors=[BOUNDARY_COLOR], radii=0.015),
-                     static=True)
+        self.log("world/environment/boundary",
+                 rr.LineStrips3D([[*boundary, boundary[0]]], colors=[BOUNDARY_COLOR], radii=0.015),
+                 static=True)
         alley = _alley_strips(scene)
         if alley:
-            self.rec.log("world/environment/alley", rr.LineStrips3D(alley, colors=[ALLEY_COLOR],
-                                                                    radii=0.006), static=True)
+            self.log("world/environment/alley", rr.LineStrips3D(alley, colors=[ALLEY_COLOR],
+                                                                radii=0.006), static=True)
         for obj in scene.objects:
             self._log_object_pose(obj.name, obj.pose.position, quat_from_rpy(*obj.pose.rpy))
             self._log_object_shape(obj)
         self.robot = m.BaseState(scene.robot.pose.x, scene.robot.pose.y, scene.robot.pose.theta)
         for name, box in g.robot_static_boxes().items():
-            self.rec.log(f"world/robot/{name}", _boxes([box], g.ROBOT_COLORS[name]), static=True)
+            self.log(f"world/robot/{name}", _boxes([box], g.ROBOT_COLORS[name]), static=True)
         self._log_urdf_meshes()
         self._log_robot(self.robot, m.ArmState())
 
@@ -187,9 +202,9 @@ class EpisodeView:
         for link in self.urdf.links:
             mesh = self.urdf.visual_mesh(link)
             normals = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).vertex_normals
-            self.rec.log(f"world/robot/urdf/{link}", rr.Mesh3D(
+            self.log(f"world/robot/urdf/{link}", rr.Mesh3D(
                 vertex_positions=mesh.vertices, triangle_indices=mesh.faces, vertex_normals=normals), static=True)
-            self.rec.log(f"world/robot/urdf/{link}", rr.Mesh3D.from_fields(albedo_factor=g.link_color(link)))
+            self.log(f"world/robot/urdf/{link}", rr.Mesh3D.from_fields(albedo_factor=g.link_color(link)))
 
     def _log_object_shape(self, obj: SceneObject) -> None:
         filled = self.filled.get(obj.name, [])
@@ -198,18 +213,18 @@ class EpisodeView:
         content = g.content_box(obj)
         if content is not None:
             if filled:
-                self.rec.log(f"world/objects/{obj.name}/content",
-                             _boxes([content], g.affordance_color(filled[0])))
+                self.log(f"world/objects/{obj.name}/content",
+                         _boxes([content], g.affordance_color(filled[0])))
             else:
-                self.rec.log(f"world/objects/{obj.name}/content", rr.Clear(recursive=False))
+                self.log(f"world/objects/{obj.name}/content", rr.Clear(recursive=False))
         path = f"world/objects/{obj.name}/shape"
         if isinstance(obj.shape, MeshShape):
             mesh = self._mesh(obj.shape.mesh)
             if mesh is not None:
-                self.rec.log(path, rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
-                                             albedo_factor=color))
+                self.log(path, rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
+                                         albedo_factor=color))
                 return
-        self.rec.log(path, _boxes(g.object_boxes(obj), color, label))
+        self.log(path, _boxes(g.object_boxes(obj), color, label))
 
     def _mesh(self, path: str) -> Any:
         if path not in self._meshes:
@@ -218,15 +233,15 @@ class EpisodeView:
 
                 self._meshes[path] = trimesh.load(path, force="mesh")
             except Exception as exc:  # a missing mesh is drawn as its bounding box
-                self.rec.log("logs/view", rr.TextLog(f"mesh {path}: {exc}; drawing its box",
-                                                     level=rr.TextLogLevel.WARN))
+                self.log("logs/view", rr.TextLog(f"mesh {path}: {exc}; drawing its box",
+                                                 level=rr.TextLogLevel.WARN))
                 self._meshes[path] = None
         return self._meshes[path]
 
     def _log_object_pose(self, name: str, position: g.Vec3, quaternion: tuple[float, ...]) -> None:
         path = f"world/objects/{name}"
         if self._changed(path, (*position, *quaternion)):
-            self.rec.log(path, rr.Transform3D(translation=position, quaternion=quaternion))
+            self.log(path, rr.Transform3D(translation=position, quaternion=quaternion))
 
     def _changed(self, path: str, value: tuple[float, ...]) -> bool:
         """Whether ``value`` differs from what ``path`` shows: an object at rest is not logged again at 30 Hz.
@@ -272,7 +287,7 @@ class EpisodeView:
 
     def on_world_event(self, msg: m.WorldEvent, logged: LoggedMessage) -> None:
         text = f"{msg.kind} {msg.object}" + (f": {msg.detail}" if msg.detail else "")
-        self.rec.log("logs/world", rr.TextLog(text, level=rr.TextLogLevel.INFO))
+        self.log("logs/world", rr.TextLog(text, level=rr.TextLogLevel.INFO))
 
     # -- robot ----------------------------------------------------------------------------
 
@@ -285,13 +300,13 @@ class EpisodeView:
 
     def _log_robot(self, base: m.BaseState, arm: m.ArmState) -> None:
         if self._changed("world/robot", (base.x, base.y, base.theta)):
-            self.rec.log("world/robot", rr.Transform3D(translation=(base.x, base.y, 0.0),
-                                                       quaternion=quat_from_yaw(base.theta)))
+            self.log("world/robot", rr.Transform3D(translation=(base.x, base.y, 0.0),
+                                                   quaternion=quat_from_yaw(base.theta)))
         if self._changed("world/robot/lift", (arm.lift_m,)):
-            self.rec.log("world/robot/lift", rr.Transform3D(translation=(0.0, 0.0, arm.lift_m)))
+            self.log("world/robot/lift", rr.Transform3D(translation=(0.0, 0.0, arm.lift_m)))
         if self._changed("world/robot/lift/*", (arm.extension_m, arm.gripper_m)):
             for name, box in g.lift_boxes(arm.extension_m, arm.gripper_m).items():
-                self.rec.log(f"world/robot/lift/{name}", _boxes([box], g.ROBOT_COLORS[name]))
+                self.log(f"world/robot/lift/{name}", _boxes([box], g.ROBOT_COLORS[name]))
         if self.urdf is None or not self._changed("world/robot/urdf/*", (arm.lift_m, arm.extension_m, arm.gripper_m)):
             return
         poses = self.urdf.link_poses((0.0, 0.0, 0.0), arm.lift_m, arm.extension_m, arm.gripper_m)
@@ -301,7 +316,7 @@ class EpisodeView:
             if self._link_poses.get(link) == key:
                 continue  # the base's links, and the fingers between grips, stand still in the base frame
             self._link_poses[link] = key
-            self.rec.log(f"world/robot/urdf/{link}", rr.Transform3D(translation=pose[:3, 3], mat3x3=g.mat3(pose)))
+            self.log(f"world/robot/urdf/{link}", rr.Transform3D(translation=pose[:3, 3], mat3x3=g.mat3(pose)))
 
     def on_collision(self, msg: m.Collision, logged: LoggedMessage) -> None:
         """The simulator's report: an error line in the logs, a red mark where it stopped the robot."""
@@ -309,16 +324,16 @@ class EpisodeView:
         text = (f"collision: {part} with {msg.object}, depth {msg.depth_m * 1000:.1f} mm at "
                 "({:.3f}, {:.3f}, {:.3f})".format(*msg.position)
                 + (f", stopped {msg.command_id}" if msg.command_id else ""))
-        self.rec.log("logs/collisions", rr.TextLog(text, level=rr.TextLogLevel.ERROR))
-        self.rec.log("world/contacts/stopped", rr.Points3D([msg.position], colors=[g.COLLISION], radii=0.03,
-                                                            labels=[f"{part} / {msg.object}"]))
+        self.log("logs/collisions", rr.TextLog(text, level=rr.TextLogLevel.ERROR))
+        self.log("world/contacts/stopped", rr.Points3D([msg.position], colors=[g.COLLISION], radii=0.03,
+                                                        labels=[f"{part} / {msg.object}"]))
 
     def start_contact_lane(self) -> None:
         """The contact lane, clear from sim time 0 until the audit finds an overlap."""
-        self.rec.log("contact", rr.StateConfiguration(values=["clear", "collision"],
-                                                      colors=[CLEAR_COLOR, g.COLLISION]), static=True)
+        self.log("contact", rr.StateConfiguration(values=["clear", "collision"],
+                                                  colors=[CLEAR_COLOR, g.COLLISION]), static=True)
         self._at_sim_time(0)
-        self.rec.log("contact", rr.StateChange(state="clear"))
+        self.log("contact", rr.StateChange(state="clear"))
 
     def log_contacts(self, spans: list[OverlapSpan]) -> None:
         """A whole log's overlaps: the lane, then each start and end in time order."""
@@ -332,7 +347,7 @@ class EpisodeView:
     def contact_lasted(self, span: OverlapSpan) -> None:
         """An overlap still on at the end: its line in the logs at its last sample."""
         self._at_sim_time(round(span.end_s * 1e9))
-        self.rec.log("logs/audit", rr.TextLog(f"overlap {span.describe()}", level=rr.TextLogLevel.ERROR))
+        self.log("logs/audit", rr.TextLog(f"overlap {span.describe()}", level=rr.TextLogLevel.ERROR))
 
     def contact_changed(self, change: ContactChange) -> None:
         """An overlap began or ended: the lane red while any lasts, its link red, its contact point."""
@@ -341,22 +356,23 @@ class EpisodeView:
         was = bool(self._contacts)
         (self._contacts.add if change.opened else self._contacts.discard)(i)
         if bool(self._contacts) != was:
-            self.rec.log("contact", rr.StateChange(state="collision" if self._contacts else "clear"))
+            self.log("contact", rr.StateChange(state="collision" if self._contacts else "clear"))
         self._contact_parts[i] = span.part
         links = {self._contact_parts[j] for j in self._contacts}
         if self.urdf is not None and span.part in self.urdf.links:
             color = g.COLLISION if span.part in links else g.link_color(span.part)
-            self.rec.log(f"world/robot/urdf/{span.part}", rr.Mesh3D.from_fields(albedo_factor=color))
+            self.log(f"world/robot/urdf/{span.part}", rr.Mesh3D.from_fields(albedo_factor=color))
         path = f"world/contacts/audit/{i:03d}"
         if change.opened:
-            self.rec.log(path, rr.Points3D([span.position], colors=[g.COLLISION], radii=0.02,
-                                           labels=[f"{span.part} / {span.object}"]))
+            self.log(path, rr.Points3D([span.position], colors=[g.COLLISION], radii=0.02,
+                                       labels=[f"{span.part} / {span.object}"]))
         else:  # its line once it is over: how long, how deep, where (a live view knows it only then)
-            self.rec.log(path, rr.Clear(recursive=False))
-            self.rec.log("logs/audit", rr.TextLog(f"overlap {span.describe()}", level=rr.TextLogLevel.ERROR))
+            self.log(path, rr.Clear(recursive=False))
+            self.log("logs/audit", rr.TextLog(f"overlap {span.describe()}", level=rr.TextLogLevel.ERROR))
 
     def _at_sim_time(self, stamp_ns: int) -> None:
         """Log at a sim time alone (the audit's times have no receive time)."""
+        self._when = None
         self.rec.reset_time()
         self.rec.set_time(SIM_TIMELINE, duration=np.timedelta64(stamp_ns, "ns"))
 
@@ -364,7 +380,7 @@ class EpisodeView:
 
     def on_plan(self, msg: m.PlanMsg, logged: LoggedMessage) -> None:
         self.plan = msg
-        self.rec.log("world/plan/steps", rr.Clear(recursive=True))
+        self.log("world/plan/steps", rr.Clear(recursive=True))
         start = self.robot or m.BaseState(0.0, 0.0, 0.0)
         self._strips = g.step_strips(msg.motions, start)
         for i, strips in enumerate(self._strips):
@@ -379,9 +395,9 @@ class EpisodeView:
         if rejected:
             event += f"; {len(rejected)} candidate plans rejected"
         level = rr.TextLogLevel.INFO if msg.cause == "initial" else rr.TextLogLevel.WARN
-        self.rec.log("logs/plans", rr.TextLog(event, level=level))
+        self.log("logs/plans", rr.TextLog(event, level=level))
         for it in rejected:
-            self.rec.log("logs/plans", rr.TextLog(
+            self.log("logs/plans", rr.TextLog(
                 f"  rejected at step {it.failed_step}: {it.reason}", level=rr.TextLogLevel.DEBUG))
         self._log_plan_text()
 
@@ -389,28 +405,28 @@ class EpisodeView:
         start = msg.request.world.robot if msg.request is not None else (self.robot or m.BaseState(0, 0, 0))
         color = PATH_COLOR if msg.feasible else INFEASIBLE_COLOR
         [strips] = g.step_strips([m.StepMotion(step=msg.step, trajectory=msg.trajectory)], start)
-        self.rec.log("world/plan/motion", rr.Clear(recursive=True))
+        self.log("world/plan/motion", rr.Clear(recursive=True))
         # unlabelled: the plan's own paths carry the step names, twice would only clutter
         self._log_strips("world/plan/motion", strips, color, color, 0.008)
         if msg.samples:
-            self.rec.log("world/plan/motion/samples",
-                         rr.Points3D([(x, y, 0.02) for x, y, _ in msg.samples], colors=[color], radii=0.015))
+            self.log("world/plan/motion/samples",
+                     rr.Points3D([(x, y, 0.02) for x, y, _ in msg.samples], colors=[color], radii=0.015))
         if not msg.feasible:
-            self.rec.log("logs/motion", rr.TextLog(f"{msg.step}: infeasible at {msg.stage} ({msg.reason})",
-                                                   level=rr.TextLogLevel.WARN))
+            self.log("logs/motion", rr.TextLog(f"{msg.step}: infeasible at {msg.stage} ({msg.reason})",
+                                               level=rr.TextLogLevel.WARN))
 
     def _log_strips(self, path: str, strips: g.StepStrips, base_color: g.Rgba, arm_color: g.Rgba,
                     radius_m: float, label: str | None = None) -> None:
         """A step's base path as a line; its gripper waypoints as points, joined where they follow on."""
         if len(strips.base) >= 2:
-            self.rec.log(f"{path}/base", rr.LineStrips3D([strips.base], colors=[base_color], radii=radius_m,
-                                                         labels=[label] if label else None))
+            self.log(f"{path}/base", rr.LineStrips3D([strips.base], colors=[base_color], radii=radius_m,
+                                                     labels=[label] if label else None))
         arm = [s for s in (strips.pre_arm, strips.arm) if s]
         if arm:
-            self.rec.log(f"{path}/arm", rr.LineStrips3D(arm, colors=[arm_color] * len(arm),
-                                                        radii=radius_m * 0.6))
-            self.rec.log(f"{path}/arm_waypoints", rr.Points3D([p for s in arm for p in s], colors=[arm_color],
-                                                              radii=radius_m * 1.5))
+            self.log(f"{path}/arm", rr.LineStrips3D(arm, colors=[arm_color] * len(arm),
+                                                    radii=radius_m * 0.6))
+            self.log(f"{path}/arm_waypoints", rr.Points3D([p for s in arm for p in s], colors=[arm_color],
+                                                          radii=radius_m * 1.5))
 
     def _log_active_step(self) -> None:
         """The executing step's paths drawn again, white and thicker, so it stands out of the plan."""
@@ -419,7 +435,7 @@ class EpisodeView:
         if key == self._active:
             return
         self._active = key
-        self.rec.log("world/plan/active", rr.Clear(recursive=True))
+        self.log("world/plan/active", rr.Clear(recursive=True))
         if 0 <= index < len(self._strips):
             self._log_strips("world/plan/active", self._strips[index], ACTIVE_COLOR, ACTIVE_COLOR, 0.018)
 
@@ -442,14 +458,14 @@ class EpisodeView:
         active = self.status.step_index if self.status else -1
         for i, step in enumerate(steps):
             lines.append(f"{i + 1}. **▶ {step}**" if i == active else f"{i + 1}. {step}")
-        self.rec.log("plan", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
+        self.log("plan", rr.TextDocument("\n".join(lines), media_type=rr.MediaType.MARKDOWN))
 
     # -- logs -----------------------------------------------------------------------------
 
     def on_log(self, msg: m.LogRecord, logged: LoggedMessage) -> None:
         service = logged.topic.rsplit("/", 1)[-1]
         level = _LEVELS.get(msg.level, rr.TextLogLevel.INFO)
-        self.rec.log(f"logs/{service}", rr.TextLog(msg.text, level=level))
+        self.log(f"logs/{service}", rr.TextLog(msg.text, level=level))
 
 
 _HANDLERS = {

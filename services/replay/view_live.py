@@ -73,7 +73,7 @@ class LiveView:
 
     def _no_audit(self, exc: Exception) -> None:
         self._audit, self._audit_failed = None, True
-        self.rec.log("logs/view", rr.TextLog(f"no contact check: {exc}", level=rr.TextLogLevel.WARN))
+        self.view.log("logs/view", rr.TextLog(f"no contact check: {exc}", level=rr.TextLogLevel.WARN))
 
     def _feed_audit(self, logged: LoggedMessage) -> None:
         """Group the audit's messages by stamp as they come (the log view groups a whole log)."""
