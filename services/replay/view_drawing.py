@@ -13,7 +13,7 @@ lane on the timeline, from `tamp audit`'s recomputation and the simulator's repo
 ``plan`` (the plan as text with the active step) and ``logs/...`` (service logs, replans
 and their causes, world events, collisions). Poses are sampled at ``--rate-hz`` (30 Hz),
 not at the mocap's 240 Hz. Everything is on the ``sim_time`` timeline (the header stamps) and
-the ``log_time`` one (when the message was received: by the recorder, or by the live view).
+the ``receive_time`` one (when the message was received: by the recorder, or by the live view).
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ from services.replay.audit import ContactChange, OverlapSpan
 
 APP_ID = "tamp_view"
 SIM_TIMELINE = "sim_time"
-LOG_TIMELINE = "log_time"
+RECEIVE_TIMELINE = "receive_time"
+"""When the message was received (by the recorder, or by the live view). Not "log_time": Rerun sets a timeline
+of that name itself, to the wall-clock time of each log call, over the one a recording gives it."""
 PATH_COLOR = (60, 200, 90, 255)
 ARM_COLOR = g.ROBOT_COLORS["gripper"]
 ACTIVE_COLOR = (250, 250, 250, 255)
@@ -130,7 +132,7 @@ class EpisodeView:
             sim_ns, log_ns = self._when
             self._when = None
             self.rec.set_time(SIM_TIMELINE, duration=np.timedelta64(sim_ns, "ns"))
-            self.rec.set_time(LOG_TIMELINE, timestamp=np.datetime64(log_ns, "ns"))
+            self.rec.set_time(RECEIVE_TIMELINE, timestamp=np.datetime64(log_ns, "ns"))
         self.rec.log(path, entity, static=static)
 
     # -- dispatch -----------------------------------------------------------------------

@@ -318,3 +318,27 @@ def test_robot_is_drawn_from_the_bridge_state_not_the_world_states_copy(tmp_path
     start = round(m.ArmState().lift_m, 3)  # drawn from the scene, before any state
     assert episode(with_bridge=True) == {start, 0.3}
     assert episode(with_bridge=False) == {start, 0.9}  # no bridge in the log: the world state is all there is
+
+
+def test_every_row_is_at_its_messages_sim_time_and_receive_time(tmp_path, capsys):
+    """``sim_time`` is a message's stamp and ``receive_time`` when the recorder received it (here 1000 s and a
+    few ms later). A timeline named "log_time" showed neither: Rerun fills that name with the wall-clock time
+    of each log call, over the value the recording set."""
+    received = 1000 * SEC
+    entries = [(m.SCENE.key, m.SceneMsg(episode_id="e", scene=_scene()), "planner", received, 0)]
+    logged = {0: received}  # the scene places the robot at its start
+    for i in range(1, 11):  # 5 Hz: under the view's 30 Hz, so every state is drawn
+        stamp = i * SEC // 5
+        logged[stamp] = received + stamp + i * 1_000_000
+        entries.append((m.ROBOT_STATE.key, m.RobotState(base=m.BaseState(0.5 + 0.1 * i, 0.5, 0.0),
+                                                             arm=m.ArmState(lift_m=0.3, extension_m=0.0)), "bridge",
+                        logged[stamp], stamp))
+    log = write_log(tmp_path / "stamps.mcap", entries)
+    out = tmp_path / "stamps.rrd"
+    assert main(["view", str(log), "--save", str(out)]) == 0, capsys.readouterr().err
+    drawn = {}
+    for batch in _columns(out)["/world/robot"]:
+        sim = batch.column("sim_time").cast(pa.int64()).to_pylist()
+        receive = batch.column("receive_time").cast(pa.int64()).to_pylist()
+        drawn.update(zip(sim, receive, strict=True))
+    assert drawn == logged
