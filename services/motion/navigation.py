@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 from collections import Counter
 
-import networkx as nx
 import numpy as np
 import shapely
 
@@ -53,7 +52,7 @@ from services.motion.arm import (
 )
 from services.motion.base_lattice import lattice_positions
 from services.motion.drive import DriveMemo, drive_route
-from services.motion.roadmap import reachable_region, shortest_base_path, visibility_roadmap
+from services.motion.roadmap import Roadmap, reachable_region, shortest_base_path, visibility_roadmap
 from services.motion.sampling import sample_base_pose
 from services.motion.snapshot import Motion, Snapshot
 from services.motion.target import Target
@@ -126,7 +125,7 @@ class BasePoseSearch:
         self.start_arm = self.pre.waypoints[-1] if self.pre.waypoints else snap.arm
         self.tally = Tally()
         self.rise_memo: dict[float, str | None] = {}
-        self.detours: dict[str, nx.Graph | None] = {}
+        self.detours: dict[str, Roadmap | None] = {}
         self.drive_memo: DriveMemo = {}
         self.rise_hits: dict[tuple[float, float], str | None] = {}
         target_geom = snap.derived.geoms.get(target.name)
@@ -266,7 +265,7 @@ class BasePoseSearch:
         if roadmap is None:
             return None
         start, end = path[0], path[-1]
-        free = roadmap.graph["free_space"]
+        free = roadmap.free_space
         if not free.covers(shapely.Point(end[0], end[1])):
             return None
         return shortest_base_path(start, end, roadmap)

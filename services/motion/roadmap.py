@@ -4,13 +4,19 @@ Shortest paths among polygonal obstacles bend only at reflex corners of the free
 (corners that poke into it), so the roadmap's nodes are those corners and its edges the
 corner pairs that see each other inside the free space. Start and goal join per query.
 The roadmap depends only on the free space, so callers cache it per world.
+
+The graph is a dict of dicts and the search a Dijkstra of its own, not networkx's: networkx was a tenth of
+a second of every motion process's start-up for these two uses. The search breaks ties as
+``networkx.dijkstra_path`` does (tests/motion/test_roadmap.py compares the two), so the paths are the same.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
+from dataclasses import dataclass
+from itertools import count
 
-import networkx as nx
 import numpy as np
 import shapely
 from shapely.geometry.base import BaseGeometry
@@ -21,6 +27,69 @@ VISIBILITY_TOLERANCE_M = 1e-6
 """Segments along the free space's own edges count as inside."""
 ENTRY_NUDGE_M = 1e-3
 """A pose outside the free space enters it this far inside its nearest boundary point."""
+
+
+Node = tuple[float, float] | str
+"""A reflex corner (x, y), or a query's "__start__" / "__goal__"."""
+
+
+@dataclass
+class Roadmap:
+    """The visibility graph: each corner's neighbours (in the order their edges were added) and the edge
+    lengths, with the free space it was built over and that space buffered and prepared (``region``)."""
+
+    free_space: BaseGeometry
+    region: BaseGeometry
+    adjacency: dict[Node, dict[Node, float]]
+
+    @property
+    def nodes(self) -> list[Node]:
+        return list(self.adjacency)
+
+    @property
+    def edges(self) -> list[tuple[Node, Node]]:
+        """Each edge once, from the node added first (networkx.Graph.edges' order)."""
+        done: set[Node] = set()
+        out = []
+        for a, neighbours in self.adjacency.items():
+            out += [(a, b) for b in neighbours if b not in done]
+            done.add(a)
+        return out
+
+    def with_nodes(self) -> Roadmap:
+        """A copy whose adjacency can take a query's start and goal."""
+        return Roadmap(self.free_space, self.region, {a: dict(n) for a, n in self.adjacency.items()})
+
+    def add_edge(self, a: Node, b: Node, length_m: float) -> None:
+        self.adjacency.setdefault(a, {})[b] = length_m
+        self.adjacency.setdefault(b, {})[a] = length_m
+
+
+def dijkstra_path(roadmap: Roadmap, source: Node, target: Node) -> list[Node] | None:
+    """The shortest path's nodes from source to target, or None: ``networkx.dijkstra_path``'s answer.
+
+    Its ties are broken alike: the heap holds (distance, push count, node), neighbours are relaxed in
+    adjacency order, and a node's path changes only for a strictly shorter one."""
+    adjacency = roadmap.adjacency
+    done: dict[Node, float] = {}
+    seen = {source: 0.0}
+    paths = {source: [source]}
+    pushes = count()
+    fringe: list[tuple[float, int, Node]] = [(0.0, next(pushes), source)]
+    while fringe:
+        d, _, v = heapq.heappop(fringe)
+        if v in done:
+            continue
+        done[v] = d
+        if v == target:
+            return paths[v]
+        for u, length in adjacency[v].items():
+            vu = d + length
+            if u not in done and (u not in seen or vu < seen[u]):
+                seen[u] = vu
+                heapq.heappush(fringe, (vu, next(pushes), u))
+                paths[u] = paths[v] + [u]
+    return None
 
 
 def _polygons(free_space: BaseGeometry) -> list[shapely.Polygon]:
@@ -52,23 +121,22 @@ def _visible(region: BaseGeometry, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return shapely.covers(region, lines)
 
 
-def visibility_roadmap(free_space: BaseGeometry) -> nx.Graph:
+def visibility_roadmap(free_space: BaseGeometry) -> Roadmap:
     """A visibility graph over the free space's reflex corners; edge weight = length (m).
 
-    The (tolerance-buffered, prepared) free space is kept in graph.graph["region"] so
-    queries can connect new points.
+    The (tolerance-buffered, prepared) free space is kept as its ``region`` so queries can connect new
+    points.
     """
     region = free_space.buffer(VISIBILITY_TOLERANCE_M, join_style="mitre")
     shapely.prepare(region)
-    graph = nx.Graph(region=region, free_space=free_space)
     corners = sorted({c for poly in _polygons(free_space) for c in _reflex_corners(poly)})
-    graph.add_nodes_from(corners)
+    graph = Roadmap(free_space, region, {c: {} for c in corners})
     if len(corners) > 1:
         pts = np.array(corners)
         i, j = np.triu_indices(len(corners), k=1)
         ok = _visible(region, pts[i], pts[j])
         for a, b in zip(i[ok], j[ok], strict=True):
-            graph.add_edge(corners[a], corners[b], weight=float(np.hypot(*(pts[a] - pts[b]))))
+            graph.add_edge(corners[a], corners[b], float(np.hypot(*(pts[a] - pts[b]))))
     return graph
 
 
@@ -100,7 +168,7 @@ def _heading(a: tuple[float, float], b: tuple[float, float], default: float) -> 
 
 
 def shortest_base_path(
-    start: tuple[float, float, float], goal: tuple[float, float, float], roadmap: nx.Graph
+    start: tuple[float, float, float], goal: tuple[float, float, float], roadmap: Roadmap
 ) -> list[tuple[float, float, float]] | None:
     """Waypoints [x, y, theta] from ``start`` to ``goal`` through the free space, or None.
 
@@ -108,8 +176,8 @@ def shortest_base_path(
     goal's heading (the one the arm needs). A start outside the free space first drives
     to the nearest point inside it.
     """
-    region = roadmap.graph["region"]
-    free_space = roadmap.graph["free_space"]
+    region = roadmap.region
+    free_space = roadmap.free_space
     s_xy = (float(start[0]), float(start[1]))
     g_xy = (float(goal[0]), float(goal[1]))
     s_in = entry_point(free_space, s_xy)
@@ -117,18 +185,18 @@ def shortest_base_path(
     if _visible(region, np.array([s_in]), np.array([g_xy]))[0]:
         points = [*prefix, s_in, g_xy]
     else:
-        graph = roadmap.copy()
-        corners = list(roadmap.nodes)
+        graph = roadmap.with_nodes()
+        corners = roadmap.nodes
         pts = np.array(corners).reshape(-1, 2)
         for name, xy in (("__start__", s_in), ("__goal__", g_xy)):
-            graph.add_node(name)
+            graph.adjacency[name] = {}
             ok = _visible(region, np.repeat([xy], len(pts), axis=0), pts)
             for k in np.flatnonzero(ok):
-                graph.add_edge(name, corners[k], weight=float(np.hypot(*(pts[k] - np.array(xy)))))
-        try:
-            nodes = nx.dijkstra_path(graph, "__start__", "__goal__", weight="weight")
-        except nx.NetworkXNoPath:
+                graph.add_edge(name, corners[k], float(np.hypot(*(pts[k] - np.array(xy)))))
+        found = dijkstra_path(graph, "__start__", "__goal__")
+        if found is None:
             return None
+        nodes = found
         points = [*prefix, s_in, *[n for n in nodes[1:-1]], g_xy]
     out: list[tuple[float, float, float]] = [(s_xy[0], s_xy[1], float(start[2]))]
     for prev, cur in zip(points, points[1:], strict=False):

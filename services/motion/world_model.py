@@ -15,7 +15,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 
 import msgspec
-import networkx as nx
 import numpy as np
 from shapely.geometry.base import BaseGeometry
 
@@ -28,7 +27,7 @@ from services.kernel.scene_loader import checked_scene
 from services.motion.collision import CollisionWorld
 from services.motion.free_space import free_space_alley
 from services.motion.geometry import ObjectGeometry, build_geometry
-from services.motion.roadmap import visibility_roadmap
+from services.motion.roadmap import Roadmap, visibility_roadmap
 
 CACHE_SIZE = 32
 
@@ -41,7 +40,7 @@ class DerivedWorld:
     geoms: dict[str, ObjectGeometry]
     collision: CollisionWorld
     free_space: BaseGeometry
-    roadmap: nx.Graph
+    roadmap: Roadmap
 
 
 _cache: OrderedDict[str, DerivedWorld] = OrderedDict()

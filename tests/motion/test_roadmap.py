@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 
+import networkx as nx
 import shapely
+from hypothesis import example, given, settings
+from hypothesis import strategies as st
 
 from services.motion.free_space import free_space_alley
-from services.motion.roadmap import shortest_base_path, visibility_roadmap
+from services.motion.roadmap import Roadmap, dijkstra_path, shortest_base_path, visibility_roadmap
 from tests.motion.worlds import scene
+from tests.tiers import examples
 
 BOX = shapely.box(1.5, 1.5, 2.5, 2.5)
 
@@ -52,3 +56,26 @@ def test_start_outside_the_alley_is_connected():
     path = shortest_base_path(start, (2.0, 1.0, 0.0), visibility_roadmap(alley))
     assert path is not None and path[0] == start
     assert alley.buffer(1e-3).covers(shapely.Point(path[1][:2]))
+
+
+@settings(max_examples=examples(400), deadline=None)
+@given(n=st.integers(2, 8), edges=st.lists(st.tuples(st.integers(0, 7), st.integers(0, 7), st.integers(1, 2)),
+                                             max_size=30), source=st.integers(0, 7), target=st.integers(0, 7))
+@example(n=4, edges=[(0, 1, 1), (0, 2, 1), (1, 3, 1), (2, 3, 1)], source=0, target=3)  # two ways, one length
+def test_the_roadmaps_search_gives_networkx_dijkstra_path(n, edges, source, target):
+    """The roadmap's own Dijkstra against networkx's, on graphs with few distinct weights (many equally short
+    paths, so the tie-breaking shows) and edges added in any order: the same path, or both none."""
+    ours = Roadmap(shapely.Polygon(), shapely.Polygon(), {i: {} for i in range(n)})
+    theirs = nx.Graph()
+    theirs.add_nodes_from(range(n))
+    for a, b, w in edges:
+        if a < n and b < n and a != b:
+            ours.add_edge(a, b, float(w))
+            theirs.add_edge(a, b, weight=float(w))
+    source, target = source % n, target % n
+    try:
+        expected = nx.dijkstra_path(theirs, source, target, weight="weight")
+    except nx.NetworkXNoPath:
+        expected = None
+    assert dijkstra_path(ours, source, target) == expected
+    assert ours.edges == list(theirs.edges)
