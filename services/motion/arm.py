@@ -457,11 +457,7 @@ def clear_height(
     z0, d0 = start_arm
     first_hit = ""
     rise_hits: dict[float, str | None] = {} if rise_memo is None else rise_memo
-    levels = [z_goal]
-    while (z := round(levels[-1] + Z_STEP_M, 6)) <= st.LIFT_MAX_M + 1e-9:
-        levels.append(z)
-    if levels[0] > st.LIFT_MAX_M + 1e-9:
-        levels = []
+    levels = lift_levels(z_goal)
 
     tool_exclude = exclude | {carried.name} if carried is not None else exclude
     aperture = aperture_of(carried)
@@ -531,6 +527,93 @@ def clear_height(
         k += 1
     return ArmResult(False, [], f"no lift height up to {st.LIFT_MAX_M} m lets the arm extend without hitting "
                      f"{first_hit}", turned.theta, "arm_collision", first_hit)
+
+
+def lift_levels(z_goal: float) -> list[float]:
+    """The heights the lift search tries: the goal's, then every Z_STEP_M up to the lift's top."""
+    levels = [z_goal]
+    while (z := round(levels[-1] + Z_STEP_M, 6)) <= st.LIFT_MAX_M + 1e-9:
+        levels.append(z)
+    return [] if levels[0] > st.LIFT_MAX_M + 1e-9 else levels
+
+
+BLOCKED_DEPTH_M = 1e-3
+"""How far inside a box obstacle extension_blocked wants a point of the held tool's sweep, every way."""
+
+
+def solid_vertices(carried: Carried) -> np.ndarray:
+    """The vertices (N, 3) of the held object's pieces that have a volume (each sweeps a hull; a flat or
+    thinner piece may have none), for extension_blocked."""
+    solid = [piece for piece in carried.pieces()
+             if len(piece) >= 4 and np.linalg.matrix_rank(piece - piece.mean(axis=0), tol=1e-6) == 3]
+    return np.vstack(solid) if solid else np.zeros((0, 3))
+
+
+def extension_blocked(
+    world: CollisionWorld, x: float, y: float, goals: list[tuple[float, float, float]],
+    start_arm: tuple[float, float], vertices_m: np.ndarray, skip: frozenset[str],
+) -> np.ndarray:
+    """For each goal configuration (heading, lift, extension) from base position (x, y): whether clear_height
+    surely finds no height for a held object with these solid_vertices. A sufficient test without FCL, made
+    for all of a base pose's aims at once (numpy's cost is per call: one aim at a time cost as much as the
+    search it stands in for).
+
+    At every height z the search tries, each held piece sweeps the hull of itself at the start extension and
+    at the goal's, at z: the hull at the goal's height raised by z - z_goal. It holds the segment from each
+    vertex of the piece at the start to the same vertex at the goal. If one such segment runs through an
+    upright box obstacle (not in ``skip``: the extension's own exclusions and the held object) with a point
+    BLOCKED_DEPTH_M inside its footprint at a height that stays that far inside the box's bottom and top
+    for every z, every height's extension overlaps the box: FCL finds the pair, and no height is clear.
+    Corpus seed 1011: a cup that cannot rise above the rim of the container it is to go in, at 612 base
+    poses, each with two dozen aims over the opening.
+    """
+    out = np.zeros(len(goals), dtype=bool)
+    boxes = world.upright
+    tops = [lift_levels(z) for _, z, _ in goals]
+    todo = [n for n, levels in enumerate(tops) if levels]
+    if not todo or len(boxes.part) == 0 or len(vertices_m) == 0:
+        return out
+    theta = np.array([goals[n][0] for n in todo])[:, None]
+    z_goal = np.array([goals[n][1] for n in todo])[:, None]
+    dd = np.array([goals[n][2] for n in todo])[:, None] - start_arm[1]
+    rise = np.array([tops[n][-1] - tops[n][0] for n in todo])[:, None]
+    c, s = np.cos(theta), np.sin(theta)
+    grip = st.gripper_in_base(0.0, start_arm[1])
+    vx, vy = vertices_m[None, :, 0] + grip[0], vertices_m[None, :, 1] + grip[1]
+    ax, ay = x + c * vx - s * vy, y + s * vx + c * vy  # (aims, vertices): each vertex at the start extension
+    az = z_goal + grip[2] + vertices_m[None, :, 2]
+    qx, qy = s * dd, -c * dd  # (aims, 1): the extension, along the base's -y
+    lo, hi = world._lo[boxes.part], world._hi[boxes.part]
+    near = np.flatnonzero(
+        (lo[:, 0] <= max(ax.max(), (ax + qx).max())) & (hi[:, 0] >= min(ax.min(), (ax + qx).min()))
+        & (lo[:, 1] <= max(ay.max(), (ay + qy).max())) & (hi[:, 1] >= min(ay.min(), (ay + qy).min()))
+        & (lo[:, 2] <= (az + rise).max()) & (hi[:, 2] >= az.min()))
+    near = [k for k in near if world.names[boxes.part[k]] not in skip]
+    if not near:
+        return out
+    k = np.array(near)
+    bc, bs = boxes.cos[k][:, None, None], boxes.sin[k][:, None, None]  # (boxes, 1, 1)
+    rx, ry = ax[None] - boxes.centre[k, 0][:, None, None], ay[None] - boxes.centre[k, 1][:, None, None]
+    # the start points and the steps in each box's frame: (boxes, aims, vertices)
+    px, py = bc * rx + bs * ry, -bs * rx + bc * ry
+    sx, sy = bc * qx[None] + bs * qy[None], -bs * qx[None] + bc * qy[None]
+    half_x = boxes.half[k, 0][:, None, None] - BLOCKED_DEPTH_M
+    half_y = boxes.half[k, 1][:, None, None] - BLOCKED_DEPTH_M
+    t0, t1 = np.zeros(px.shape), np.ones(px.shape)
+    for p, q, half in ((px, sx, half_x), (py, sy, half_y)):  # Liang-Barsky against the footprint shrunk
+        q = np.broadcast_to(q, p.shape)
+        moving = np.abs(q) > 1e-12
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # where(moving) keeps the finite
+            ta, tb = np.where(moving, (-half - p) / q, -np.inf), np.where(moving, (half - p) / q, np.inf)
+        t0 = np.maximum(t0, np.minimum(ta, tb))
+        t1 = np.where(~moving & (np.abs(p) > half), -1.0, np.minimum(t1, np.maximum(ta, tb)))
+    # the segments are level (the extension moves the arm horizontally): inside the box's height at every
+    # level the search tries
+    bottom = boxes.z[k, 0][:, None, None] + BLOCKED_DEPTH_M
+    top = boxes.z[k, 1][:, None, None] - BLOCKED_DEPTH_M
+    deep = (t1 - t0 > 1e-9) & (half_x > 0) & (half_y > 0) & (az[None] >= bottom) & ((az + rise)[None] <= top)
+    out[todo] = deep.any(axis=(0, 2))
+    return out
 
 
 def retract_waypoints(

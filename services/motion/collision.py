@@ -157,8 +157,11 @@ class CollisionWorld:
         self.convex: list[bool] = []
         """Per part: whether it is convex (a box; a mesh's BVH need not be), see arm.clear_height."""
         los, his = [], []
+        upright: list[tuple[int, np.ndarray, np.ndarray]] = []
         for geom in sorted(geometries, key=lambda g: g.name):
-            for obj, lo, hi in _obstacle_parts(geom):
+            for obj, lo, hi, box in _obstacle_parts(geom):
+                if box is not None and abs(box[1][2, 2] - 1.0) < 1e-12:
+                    upright.append((len(self.names), *box))
                 self.names.append(geom.name)
                 self._objects.append(obj)
                 self.convex.append(geom.mesh_world is None)
@@ -167,6 +170,8 @@ class CollisionWorld:
         self._lo = np.array(los).reshape(-1, 3)
         self._hi = np.array(his).reshape(-1, 3)
         self._names = np.array(self.names, dtype=object)
+        self.upright = UprightBoxes.of(upright)
+        """The box parts standing upright (turned about z only), for tests without FCL (arm.extension_blocked)."""
 
     def any_near(self, lo: np.ndarray, hi: np.ndarray, exclude: frozenset[str] = frozenset()) -> bool:
         """Whether any obstacle not in ``exclude`` has its AABB overlapping the box lo..hi (a cheap test
@@ -228,16 +233,42 @@ class CollisionWorld:
         return float(self._hi[part, 2])
 
 
-def _obstacle_parts(geom: ObjectGeometry) -> list[tuple[fcl.CollisionObject, np.ndarray, np.ndarray]]:
+@dataclass(frozen=True)
+class UprightBoxes:
+    """Box parts whose rotation is about z alone: part index, footprint centre (x, y), heading's cos and sin,
+    half length and width, and bottom and top, one array each (one row per part)."""
+
+    part: np.ndarray
+    centre: np.ndarray
+    cos: np.ndarray
+    sin: np.ndarray
+    half: np.ndarray
+    z: np.ndarray
+
+    @staticmethod
+    def of(boxes: list[tuple[int, np.ndarray, np.ndarray]]) -> UprightBoxes:
+        """From (part index, extents, 4x4 transform of the box's centre) of each upright box."""
+        return UprightBoxes(
+            np.array([i for i, _, _ in boxes], dtype=np.int64),
+            np.array([tf[:2, 3] for _, _, tf in boxes]).reshape(-1, 2),
+            np.array([tf[0, 0] for _, _, tf in boxes]),
+            np.array([tf[1, 0] for _, _, tf in boxes]),
+            np.array([ext[:2] / 2 for _, ext, _ in boxes]).reshape(-1, 2),
+            np.array([(tf[2, 3] - ext[2] / 2, tf[2, 3] + ext[2] / 2) for _, ext, tf in boxes]).reshape(-1, 2))
+
+
+def _obstacle_parts(geom: ObjectGeometry) -> list[tuple[fcl.CollisionObject, np.ndarray, np.ndarray,
+                                                         tuple[np.ndarray, np.ndarray] | None]]:
+    """Each solid part of an object: its FCL object, its AABB, and (extents, transform) if it is a box."""
     if geom.mesh_world is not None:
         mesh = geom.mesh_world
         model = fcl.BVHModel()
         model.beginModel(len(mesh.vertices), len(mesh.faces))
         model.addSubModel(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64))
         model.endModel()
-        return [(fcl.CollisionObject(model, fcl.Transform()), mesh.bounds[0].copy(), mesh.bounds[1].copy())]
+        return [(fcl.CollisionObject(model, fcl.Transform()), mesh.bounds[0].copy(), mesh.bounds[1].copy(), None)]
     parts = []
     for extents, tf in geom.boxes:
         q = box_query(extents, tf)
-        parts.append((q.obj, q.lo, q.hi))
+        parts.append((q.obj, q.lo, q.hi, (np.asarray(extents, dtype=float), np.asarray(tf, dtype=float))))
     return parts

@@ -44,11 +44,13 @@ from services.motion.arm import (
     aperture_of,
     arm_axis,
     arm_waypoints,
+    extension_blocked,
     goal_joints,
     headings,
     reach_range_m,
     retract_waypoints,
     segment_hit,
+    solid_vertices,
 )
 from services.motion.base_lattice import lattice_positions
 from services.motion.drive import DriveMemo, drive_route
@@ -133,6 +135,7 @@ class BasePoseSearch:
         self.long_axis = snap.grasp_axis(target_geom) if reach else None  # type: ignore[arg-type]
         self.goal_used = self.goal
         self.tried = 0
+        self._solid: np.ndarray | None = None
 
     def _check_lift_range(self) -> None:
         """A target no lift height reaches (a ladle on a shelf above the lift's top) fails from anywhere."""
@@ -193,7 +196,14 @@ class BasePoseSearch:
             self.tally.note("reach", "", reason)
             return ArmResult(False, [], self.tally.reasons[("reach", "")], base.theta, "reach")
         first: ArmResult | None = None
+        blocked: np.ndarray | None = None
         for index, aim_at in enumerate(aims if aims is not None else self.aims(base)):
+            if first is not None and aims is not None:
+                # only the first failure is tallied: of the others, only whether one works matters
+                if blocked is None:
+                    blocked = self._surely_fail(base, aims)
+                if blocked[index]:
+                    continue
             goal_clear = clear_from is not None and index >= clear_from
             res = self._arm(base, aim_at, self.start_arm, rise_base, goal_clear)
             if res.reachable:
@@ -205,6 +215,28 @@ class BasePoseSearch:
         assert first is not None
         self.tally.note(first.stage, first.obstacle, first.reason)
         return first
+
+    def _surely_fail(self, base: BaseState, aims: list[np.ndarray]) -> np.ndarray:
+        """For each aim, whether GENERATEARMWP at ``base`` fails for sure, told cheaply: its goal is out of
+        the joints' reach, or the held tool's extension over it is blocked at every height the lift search
+        would try (arm.extension_blocked)."""
+        out = np.zeros(len(aims), dtype=bool)
+        if self.carried is None:
+            return out
+        goals: list[tuple[float, float, float]] = []
+        index: list[int] = []
+        for n, aim_at in enumerate(aims):
+            goal = goal_joints(base, self.tip, aim_at)
+            if isinstance(goal, ArmResult):
+                out[n] = True
+            else:
+                goals.append(goal)
+                index.append(n)
+        if self._solid is None:
+            self._solid = solid_vertices(self.carried)
+        out[index] = extension_blocked(self.snap.derived.collision, base.x, base.y, goals, self.start_arm,
+                                       self._solid, self.exclude | {self.carried.name})
+        return out
 
     def _arm(self, base: BaseState, aim_at: np.ndarray, start_arm: tuple[float, float],
              rise_base: BaseState | None = None, goal_clear: bool = False) -> ArmResult:
