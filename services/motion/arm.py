@@ -583,7 +583,7 @@ def extension_blocked(
     ax, ay = x + c * vx - s * vy, y + s * vx + c * vy  # (aims, vertices): each vertex at the start extension
     az = z_goal + grip[2] + vertices_m[None, :, 2]
     qx, qy = s * dd, -c * dd  # (aims, 1): the extension, along the base's -y
-    lo, hi = world._lo[boxes.part], world._hi[boxes.part]
+    lo, hi = world.bounds(boxes.part)
     near = np.flatnonzero(
         (lo[:, 0] <= max(ax.max(), (ax + qx).max())) & (hi[:, 0] >= min(ax.min(), (ax + qx).min()))
         & (lo[:, 1] <= max(ay.max(), (ay + qy).max())) & (hi[:, 1] >= min(ay.min(), (ay + qy).min()))

@@ -228,6 +228,10 @@ class CollisionWorld:
         """FCL's word on a pair whose AABBs overlap."""
         return bool(fcl.collide(query.obj, self._objects[part], _REQUEST, fcl.CollisionResult()))
 
+    def bounds(self, parts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The AABBs (lo, hi) of these parts, (n, 3) each."""
+        return self._lo[parts], self._hi[parts]
+
     def top_of(self, part: int) -> float:
         """The top of an obstacle part's AABB."""
         return float(self._hi[part, 2])
