@@ -17,7 +17,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
+
+# Before any command module imports numpy: its OpenBLAS starts a pool of threads per core at import. Every
+# service is a process of its own and multiplies only 4x4 and hull-sized matrices, so the pool bought them
+# nothing and cost each start-up 0.08 CPU-s; with it, a demo-1 episode's processes took 8.8 CPU-s, without
+# 8.35 (three runs each, alternating). A value the user sets wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from services.kernel.errors import InputError
 
