@@ -5,8 +5,8 @@ source, tests) goes through :func:`read_messages` or :class:`LogReader`, so a
 truncated file, a file that is not MCAP and a log of another schema version are
 handled in one place, each with one clear error.
 
-The reader is sequential (mcap's StreamReader): a file without footer or summary
-is read up to its last complete chunk, which is exactly what a SIGKILL leaves.
+The reader is sequential (services.recorder.mcap_scan, what mcap's StreamReader reads, faster): a file
+without footer or summary is read up to its last complete chunk, which is exactly what a SIGKILL leaves.
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
-from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata, Schema
 
 from services.kernel import messages as m
 from services.kernel.errors import InputError
+from services.recorder.mcap_scan import scan
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -123,34 +123,30 @@ class LogReader:
 
     def records(self) -> Iterator[Schema | Channel | Message | Metadata]:
         """Schema, Channel, Message and Metadata records in file order (schemas deduplicated)."""
-        with self.path.open("rb") as f:
-            reader = StreamReader(f, validate_crcs=True)
-            it = reader.records
-            while True:
-                try:
-                    record = next(it)
-                except StopIteration:
-                    self.complete = True
-                    return
-                except Exception as exc:  # any damage ends a tolerant read (zstd, struct, mcap errors)
-                    self._stop(exc)
-                    return
-                if isinstance(record, Schema):
-                    if record.id not in self.schemas:
-                        self.schemas[record.id] = record
-                        yield record
-                elif isinstance(record, Channel):
-                    if record.id not in self.channels:
-                        self.channels[record.id] = record
-                        yield record
-                elif isinstance(record, Message):
-                    self.message_count += 1
+        it = scan(self.path)
+        while True:
+            try:
+                record = next(it)
+            except StopIteration:
+                self.complete = True
+                return
+            except Exception as exc:  # any damage ends a tolerant read (lz4, zstd, CRC, struct errors)
+                self._stop(exc)
+                return
+            if isinstance(record, Message):
+                self.message_count += 1
+                yield record
+            elif isinstance(record, Schema):
+                if record.id not in self.schemas:
+                    self.schemas[record.id] = record
                     yield record
-                elif isinstance(record, Metadata):
-                    self.metadata[record.name] = dict(record.metadata)
+            elif isinstance(record, Channel):
+                if record.id not in self.channels:
+                    self.channels[record.id] = record
                     yield record
-                elif isinstance(record, (DataEnd, Footer)):
-                    continue
+            elif isinstance(record, Metadata):
+                self.metadata[record.name] = dict(record.metadata)
+                yield record
 
     def _stop(self, exc: BaseException) -> None:
         name = type(exc).__name__
