@@ -15,7 +15,6 @@ from typing import Any
 from services.kernel.messages import MotionReply, MotionRequest
 from services.kernel.scene import Scene
 from services.kernel.scene_loader import load_scene
-from services.motion.motion_planner import plan_motion
 from services.planner.deadlines import DeadlineResult
 from services.planner.feasibility import DEFAULT_MODE, MODES, FeasibilityResult, motion_check, plan_feasible
 from services.planner.solver import SolverError
@@ -51,7 +50,13 @@ def run_plan(args: argparse.Namespace) -> int:
             print(f"error: {flag} {out_png}: no such folder", file=sys.stderr)
             return 2
     rejected: list[MotionReply] = []
-    check = None if args.no_motion else motion_check(_recording(rejected) if args.explain else plan_motion)
+    check = None
+    if not args.no_motion:
+        # imported here: the motion planner (FCL, scipy's qhull, trimesh) is half a second of start-up,
+        # which a bad scene file or --no-motion need not wait for
+        from services.motion.motion_planner import plan_motion
+
+        check = motion_check(_recording(rejected, plan_motion) if args.explain else plan_motion)
     try:
         result = plan_feasible(scene, check, mode=args.mode, max_iterations=args.max_iterations,
                                seed=args.seed)
@@ -129,7 +134,8 @@ def _print_human(result: FeasibilityResult, motion_checked: bool) -> None:
         print(f"infeasible: {result.reason}")
 
 
-def _recording(rejected: list[MotionReply]) -> Callable[[MotionRequest], MotionReply]:
+def _recording(rejected: list[MotionReply], plan_motion: Callable[[MotionRequest], MotionReply]
+               ) -> Callable[[MotionRequest], MotionReply]:
     """plan_motion, keeping every infeasible reply (once per step and start pose) for --explain."""
     seen: set[tuple[str, float, float, float]] = set()
 
