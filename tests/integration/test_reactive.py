@@ -33,13 +33,17 @@ def test_ladle_moved_while_the_robot_drives_to_it(tmp_path) -> None:
     assert stops, "the drive to the old place is stopped"
     stopped = [f for f in episode.of(m.ROBOT_FEEDBACK) if f.status == "stopped"]
     assert [f.command_id for f in stopped] == ["soup_demo1-seed0/p0/s0"], "the first drive was cut short"
-    # on the logged clock, the stop came soon after the move (4 s after the drive was accepted): 0.0-0.3 s in
-    # runs here, 7.9 and 12.9 s at --speed 0 before the lockstep. At worst the simulator runs its lead (1 s)
-    # and two report periods (mocap's and the executive's, 0.25 s each) past what the executive has seen
+    # on the simulator's clock, the robot stopped soon after the move (4 s after the drive was accepted):
+    # 0.4-0.75 s in runs here, 7.9 and 12.9 s at --speed 0 before the lockstep. At worst the simulator runs its
+    # lead (1 s) and two report periods (mocap's and the executive's, 0.25 s each) past what the executive has
+    # seen. Measured at the bridge's "stopped", not at the stop command's stamp: the executive stamps a
+    # command with the last robot state it heard, which can be older than the world event that made it stop
+    # (a quiet test-integration run, 2026-12-18: the move at 4.66 s, the stop stamped 4.16 s, the robot
+    # stopped at 5.06 s)
     [accepted] = [f for f in episode.of(m.ROBOT_FEEDBACK)
                   if f.command_id == "soup_demo1-seed0/p0/s0" and f.status == "accepted"]
     moved_ns = accepted.header.stamp_ns + 4_000_000_000
-    assert 0 <= stops[0].header.stamp_ns - moved_ns < 2_000_000_000, (stops[0].header.stamp_ns - moved_ns) / 1e9
+    assert 0 <= stopped[0].header.stamp_ns - moved_ns < 2_000_000_000, (stopped[0].header.stamp_ns - moved_ns) / 1e9
 
 
 def test_ladle_moved_at_full_speed_is_caught_before_the_grip(tmp_path) -> None:
