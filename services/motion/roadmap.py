@@ -193,10 +193,9 @@ def shortest_base_path(
             ok = _visible(region, np.repeat([xy], len(pts), axis=0), pts)
             for k in np.flatnonzero(ok):
                 graph.add_edge(name, corners[k], float(np.hypot(*(pts[k] - np.array(xy)))))
-        found = dijkstra_path(graph, "__start__", "__goal__")
-        if found is None:
+        nodes = dijkstra_path(graph, "__start__", "__goal__")
+        if nodes is None:
             return None
-        nodes = found
         points = [*prefix, s_in, *[n for n in nodes[1:-1]], g_xy]
     out: list[tuple[float, float, float]] = [(s_xy[0], s_xy[1], float(start[2]))]
     for prev, cur in zip(points, points[1:], strict=False):
