@@ -56,8 +56,8 @@ class Roadmap:
             done.add(a)
         return out
 
-    def with_nodes(self) -> Roadmap:
-        """A copy whose adjacency can take a query's start and goal."""
+    def copy(self) -> Roadmap:
+        """A copy with its own adjacency (a query adds its start and goal to it)."""
         return Roadmap(self.free_space, self.region, {a: dict(n) for a, n in self.adjacency.items()})
 
     def add_edge(self, a: Node, b: Node, length_m: float) -> None:
@@ -185,7 +185,7 @@ def shortest_base_path(
     if _visible(region, np.array([s_in]), np.array([g_xy]))[0]:
         points = [*prefix, s_in, g_xy]
     else:
-        graph = roadmap.with_nodes()
+        graph = roadmap.copy()
         corners = roadmap.nodes
         pts = np.array(corners).reshape(-1, 2)
         for name, xy in (("__start__", s_in), ("__goal__", g_xy)):

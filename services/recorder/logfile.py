@@ -22,9 +22,8 @@ from mcap.records import Channel, Message, Metadata, Schema
 
 from services.kernel import messages as m
 from services.kernel.errors import InputError
+from services.recorder.mcap_scan import MAGIC as MCAP_MAGIC
 from services.recorder.mcap_scan import scan
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class LogError(InputError):

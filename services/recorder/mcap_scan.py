@@ -1,9 +1,10 @@
 """An MCAP file's Schema, Channel, Message and Metadata records, read fast, in file order.
 
 mcap's StreamReader reads field by field through a stream wrapper that checksums every read; reading a
-demo-1 log (30,000 messages) took it 0.27 CPU-s, a large part of every `tamp view`, `tamp audit` and test
+demo-1 log (30,000 messages) took it 0.20 CPU-s, a large part of every `tamp view`, `tamp audit` and test
 that reads a log back. This reads the file's bytes at once and the records with ``struct.unpack_from``:
-0.05 CPU-s for the same records (benchmarks/results/issue21/session19.txt). (Not mmap: a file cut shorter
+0.115 CPU-s for the same records, most of it making mcap's Message objects (LogReader.messages: 0.307 ->
+0.217 CPU-s, benchmarks/results/issue21/session19.txt). (Not mmap: a file cut shorter
 while mapped kills the reader with SIGBUS, where a read just ends.)
 
 It yields what StreamReader(validate_crcs=True).records yields of those four kinds (mcap's own record
