@@ -16,7 +16,8 @@ gap is the aperture (a table computed from the fingertip hulls, so it too comes
 from the URDF). Hulls are computed from the visual meshes (about 5 MB for the checked
 links) and only the hulls are kept; they are also kept on disk (:func:`hull_cache_dir`),
 keyed by the mesh bytes and the versions that compute them, because computing them cost
-the simulator about a second of CPU at every start.
+the simulator about a second of CPU at every start. The meshes as the viewer draws them
+(:meth:`StretchUrdf.display_mesh`) are kept there too.
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ HULL_CACHE_FORMAT = 1
 
 
 def hull_cache_dir() -> Path:
-    """Where computed link hulls are kept: $TAMP_CACHE_DIR, else $XDG_CACHE_HOME/tamp, else ~/.cache/tamp."""
+    """Where computed link hulls (and drawn meshes) are kept: $TAMP_CACHE_DIR, else $XDG_CACHE_HOME/tamp, else
+    ~/.cache/tamp."""
     root = os.environ.get("TAMP_CACHE_DIR")
     if root:
         return Path(root) / "stretch_hulls"
@@ -160,6 +162,17 @@ class LinkHull:
     link: str
     vertices: np.ndarray
     faces: np.ndarray
+
+
+@dataclass(frozen=True)
+class DisplayMesh:
+    """A link's visual mesh as Rerun takes it: vertices (N, 3) and their normals (N, 3) as float32,
+    triangles (M, 3) as uint32."""
+
+    link: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -285,8 +298,9 @@ class StretchUrdf:
         vertices = (np.asarray(mesh.vertices) * scale) @ origin[:3, :3].T + origin[:3, 3]
         return LinkMesh(link, vertices, np.asarray(mesh.faces, dtype=np.int64))
 
-    def _hull(self, link: str) -> LinkHull:
-        """The link's hull: from the disk cache if it holds this mesh's, else computed (and kept there)."""
+    def _cache_file(self, link: str, kind: str) -> Path:
+        """The disk cache's file for what is computed of a link's mesh (``kind``: "hull" or "display"), keyed
+        by the mesh bytes, its scale and origin, and the versions of what computes it."""
         found = self._visual_file(link)
         if found is None:
             raise KeyError(f"{link} has no visual mesh in {self.path.name}")
@@ -296,15 +310,35 @@ class StretchUrdf:
                      np.asarray(scale, dtype=float).tobytes(), np.asarray(origin, dtype=float).tobytes()):
             digest.update(len(part).to_bytes(8, "little"))
             digest.update(part)
-        cached = hull_cache_dir() / f"{link}-{digest.hexdigest()[:24]}.npz"
-        try:
-            with np.load(cached, allow_pickle=False) as data:
-                return LinkHull(link, data["vertices"].astype(float), data["faces"].astype(np.int64))
-        except (OSError, KeyError, ValueError):
-            pass  # not there yet (or unreadable): compute it
+        name = link if kind == "hull" else f"{link}-{kind}"  # hull files keep the names they had
+        return hull_cache_dir() / f"{name}-{digest.hexdigest()[:24]}.npz"
+
+    def _hull(self, link: str) -> LinkHull:
+        """The link's hull: from the disk cache if it holds this mesh's, else computed (and kept there)."""
+        cached = self._cache_file(link, "hull")
+        data = _cached(cached, ("vertices", "faces"))
+        if data is not None:
+            return LinkHull(link, data["vertices"].astype(float), data["faces"].astype(np.int64))
         hull = self._computed_hull(link)
-        _keep(cached, hull)
+        _keep(cached, {"vertices": hull.vertices, "faces": hull.faces})
         return hull
+
+    def display_mesh(self, link: str) -> DisplayMesh:
+        """The link's visual mesh as the viewer draws it, from the disk cache if it holds it, else computed
+        (and kept there): importing trimesh, loading the 21 meshes and their normals were a second of CPU
+        at every `tamp view`'s start."""
+        cached = self._cache_file(link, "display")
+        data = _cached(cached, ("vertices", "faces", "normals"))
+        if data is not None:
+            return DisplayMesh(link, data["vertices"], data["faces"], data["normals"])
+        import trimesh
+
+        mesh = self.visual_mesh(link)
+        normals = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).vertex_normals
+        shown = DisplayMesh(link, mesh.vertices.astype(np.float32), mesh.faces.astype(np.uint32),
+                            np.asarray(normals).astype(np.float32))
+        _keep(cached, {"vertices": shown.vertices, "faces": shown.faces, "normals": shown.normals})
+        return shown
 
     def _computed_hull(self, link: str) -> LinkHull:
         import trimesh
@@ -362,14 +396,23 @@ class StretchUrdf:
         return float(np.interp(finger_angle_rad, self._aperture_rad, self._aperture_m))
 
 
-def _keep(path: Path, hull: LinkHull) -> None:
-    """Write a hull to the cache, whole or not at all (a parallel process may be writing it too)."""
+def _cached(path: Path, names: tuple[str, ...]) -> dict[str, np.ndarray] | None:
+    """The named arrays of a cache file, or None if it is not there (or unreadable: it is computed again)."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {name: data[name] for name in names}
+    except (OSError, KeyError, ValueError):
+        return None
+
+
+def _keep(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write arrays to the cache, whole or not at all (a parallel process may be writing the file too)."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         try:
             with os.fdopen(fd, "wb") as f:
-                np.savez(f, vertices=hull.vertices, faces=hull.faces)
+                np.savez(f, **arrays)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

@@ -22,7 +22,6 @@ from services.bus.session import Bus, attachment_for
 from services.kernel.messages import Header, topic_for_key
 from services.recorder.logfile import LogError, LoggedMessage, LogReader
 from services.replay.playback import PlaybackProgress, play, select_messages
-from services.replay.verify import verify_messages
 
 SERVICE = "replay"
 MAX_DIFFS_SHOWN = 10
@@ -164,6 +163,10 @@ def run_verify(args: argparse.Namespace) -> int:
     if loaded is None:
         return 2
     messages, _ = loaded
+    # imported here: the verifiers bring the motion planner (FCL, scipy's qhull), 0.3 CPU-s that `tamp view`
+    # and a replay onto the bus, which load logs with this module too, do not need
+    from services.replay.verify import verify_messages
+
     report = verify_messages(select_messages(messages, start_s=args.start, topics=args.topics or ()))
     for diff in report.differences[:MAX_DIFFS_SHOWN]:
         print(f"DIFFERENT {diff.describe()}")

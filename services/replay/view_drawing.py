@@ -198,14 +198,12 @@ class EpisodeView:
         """Each URDF link's visual mesh once, in its link frame (the links move by their transforms)."""
         if self.urdf is not None:
             return
-        import trimesh
-
         self.urdf = stretch_model()
         for link in self.urdf.links:
-            mesh = self.urdf.visual_mesh(link)
-            normals = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).vertex_normals
+            mesh = self.urdf.display_mesh(link)
             self.log(f"world/robot/urdf/{link}", rr.Mesh3D(
-                vertex_positions=mesh.vertices, triangle_indices=mesh.faces, vertex_normals=normals), static=True)
+                vertex_positions=mesh.vertices, triangle_indices=mesh.faces, vertex_normals=mesh.normals),
+                static=True)
             self.log(f"world/robot/urdf/{link}", rr.Mesh3D.from_fields(albedo_factor=g.link_color(link)))
 
     def _log_object_shape(self, obj: SceneObject) -> None:

@@ -111,6 +111,30 @@ def test_hulls_from_the_disk_cache_are_the_computed_ones(tmp_path, monkeypatch):
         assert loaded.hulls[link].vertices.dtype == computed.hulls[link].vertices.dtype
 
 
+def test_drawn_meshes_from_the_disk_cache_are_the_computed_ones(tmp_path, monkeypatch):
+    """`tamp view` draws each link's mesh from the cache: the same vertices, triangles and normals as trimesh's
+    (an independent read of the STL here), and with a cache that holds them, trimesh is not asked again."""
+    import trimesh
+
+    monkeypatch.setenv("TAMP_CACHE_DIR", str(tmp_path))
+    model = su.StretchUrdf(su.urdf_path(), links=("link_lift", "link_gripper_fingertip_left"))
+    computed = {link: model.display_mesh(link) for link in model.links}
+    for link, mesh in computed.items():
+        path, scale, origin = model._visual_file(link)
+        loaded = trimesh.load(path, force="mesh")
+        vertices = (np.asarray(loaded.vertices) * scale) @ origin[:3, :3].T + origin[:3, 3]
+        normals = trimesh.Trimesh(vertices, loaded.faces, process=False).vertex_normals
+        assert np.array_equal(mesh.vertices, vertices.astype(np.float32))
+        assert np.array_equal(mesh.faces, np.asarray(loaded.faces).astype(np.uint32))
+        assert np.allclose(mesh.normals, normals, atol=1e-6) and np.allclose(np.linalg.norm(mesh.normals, axis=1), 1)
+    monkeypatch.setattr(su.StretchUrdf, "visual_mesh", lambda self, link: pytest.fail(f"{link} loaded again"))
+    for link, mesh in computed.items():
+        kept = model.display_mesh(link)
+        for name in ("vertices", "faces", "normals"):
+            assert np.array_equal(getattr(kept, name), getattr(mesh, name))
+            assert getattr(kept, name).dtype == getattr(mesh, name).dtype
+
+
 def test_an_unwritable_cache_only_costs_the_computation(tmp_path, monkeypatch):
     blocker = tmp_path / "file"
     blocker.write_text("not a folder")
