@@ -1,12 +1,13 @@
 """Which links of the Stretch (and what it holds) overlap which bodies of the world, with FCL.
 
-Two FCL broad phases (DynamicAABBTreeCollisionManager): one of the world's bodies,
-built once and updated only for a body whose pose changed, and one of the robot's
-link hulls plus the held object, where only the links that moved are re-posed.
-Colliding one manager with the other tests only robot-against-world pairs whose
-bounding boxes meet. Before any of that, the bounding box of the whole robot (its
-links' hull boxes, posed in one numpy product) is compared with the bodies' boxes:
-a robot in free space costs that product and nothing in FCL.
+Each robot part (a link's hull, the held object) is first boxed: the 8 corners of a link hull's own
+box, posed by the joints (once per joint configuration: every tick of a drive shares them) and by the
+base (one numpy product for all links per tick), give a world box that holds the link; the held
+object's box comes from its posed vertices. Only a part whose box meets a body's box is posed in FCL
+and tested against that body's solids, pair by pair, so a robot in free space costs the boxes and
+nothing in FCL, and a robot reaching over a counter costs the few links near it. FCL's own broad phase
+(a DynamicAABBTreeCollisionManager of each side, updated every tick) did the same with every link
+re-posed and re-boxed at every tick, and that was most of the simulator's contact check.
 Touching between two world bodies (a pot on its table) and between the robot and
 what it holds are not checked here: the first is no robot contact, the second is
 what holding means. Which of the reported overlaps are allowed is decided in
@@ -82,56 +83,33 @@ class RobotContacts:
 
     def __init__(self, model: StretchUrdf, solids: list[Solid]) -> None:
         self.model = model
-        self._owner: dict[int, tuple[str, bool]] = {}  # id(geometry) -> (link or body name, is a body)
-        self._links: dict[str, fcl.CollisionObject] = {}
-        for link in model.links:
-            geom = model.convex(link)
-            self._owner[id(geom)] = (link, False)
-            self._links[link] = fcl.CollisionObject(geom, fcl.Transform())
+        self._links = [fcl.CollisionObject(model.convex(link), fcl.Transform()) for link in model.links]
         index = {name: i for i, name in enumerate(model.pose_names)}
         self._link_rows = np.array([index[link] for link in model.links])
         self._corners = np.stack([_box_corners(model.hulls[link].vertices) for link in model.links])
-        self._last_poses: np.ndarray | None = None
-        self._local_box: tuple[np.ndarray, np.ndarray] | None = None
-        self._boxes: tuple[np.ndarray, np.ndarray] | None = None
-        self.robot = fcl.DynamicAABBTreeCollisionManager()
-        self.robot.registerObjects(list(self._links.values()))
-        self.robot.setup()
-        self.world = fcl.DynamicAABBTreeCollisionManager()
+        self._base_corners: tuple[np.ndarray, np.ndarray] | None = None
+        self._boxes: tuple[list[_Entry], np.ndarray, np.ndarray] | None = None
         self.bodies: dict[str, _Entry] = {}
         for solid in sorted(solids, key=lambda s: s.name):
             geoms, locals_ = _geometries(solid)
-            objects = []
-            for geom, local in zip(geoms, locals_, strict=True):
-                self._owner[id(geom)] = (solid.name, True)
-                objects.append(fcl.CollisionObject(geom, fcl_transform(solid.pose @ local)))
-            self.bodies[solid.name] = _Entry(solid, objects, locals_)
+            objects = [fcl.CollisionObject(geom, fcl_transform(solid.pose @ local))
+                       for geom, local in zip(geoms, locals_, strict=True)]
+            self.bodies[solid.name] = _Entry(solid, objects, locals_, where="world")
             self.bodies[solid.name].update_box()
         self._held: str | None = None
-        for name in self.bodies:
-            self._place(name, "world")
-        self.world.setup()
         self._request = fcl.CollisionRequest(num_max_contacts=1, enable_contact=True)
 
     # -- the world ----------------------------------------------------------------------------
 
     def _place(self, name: str, where: str | None) -> None:
+        """Where a body is: "world" (a body the robot may touch), "robot" (held) or None (gone)."""
         entry = self.bodies[name]
-        if entry.where == where:
-            return
-        if entry.where is not None:
-            manager = self.world if entry.where == "world" else self.robot
-            for obj in entry.objects:
-                manager.unregisterObject(obj)
-        if where is not None:
-            manager = self.world if where == "world" else self.robot
-            for obj in entry.objects:
-                manager.registerObject(obj)
-        entry.where = where
-        self._boxes = None
+        if entry.where != where:
+            entry.where = where
+            self._boxes = None
 
     def set_pose(self, name: str, pose: np.ndarray | None) -> None:
-        """Move a body (None: it is gone); only a changed pose touches the broad phase."""
+        """Move a body (None: it is gone); an unchanged pose costs a comparison."""
         entry = self.bodies[name]
         if pose is None:
             self._place(name, None)
@@ -146,9 +124,6 @@ class RobotContacts:
             self._boxes = None
         for obj, local in zip(entry.objects, entry.locals_, strict=True):
             obj.setTransform(fcl_transform(entry.solid.pose @ local))
-        # the broad phase keeps each object's box from its last update: the held object moves with the
-        # robot's manager, and without this it would be checked where it was gripped
-        (self.world if entry.where == "world" else self.robot).update(entry.objects)
 
     def set_held(self, name: str | None) -> None:
         """The object in the gripper moves with the robot's parts (and is not checked against them)."""
@@ -156,68 +131,66 @@ class RobotContacts:
             return
         if self._held is not None and self.bodies[self._held].where is not None:
             self._place(self._held, "world")
-            self.world.update(self.bodies[self._held].objects)
         self._held = name if name in self.bodies else None
         if self._held is not None and self.bodies[self._held].where is not None:
             self._place(self._held, "robot")
 
     # -- the check ----------------------------------------------------------------------------
 
-    def _near_anything(self, base: np.ndarray, local: np.ndarray) -> bool:
-        """Whether the box around the whole robot (and the held object) meets the box of any world body.
+    def _world_boxes(self) -> tuple[list[_Entry], np.ndarray, np.ndarray]:
+        """The bodies the robot may touch and their world boxes (kept until one moves, comes or goes)."""
+        if self._boxes is None:
+            entries = [e for e in self.bodies.values() if e.where == "world"]
+            self._boxes = (entries, np.array([e.lo for e in entries]).reshape(-1, 3),
+                           np.array([e.hi for e in entries]).reshape(-1, 3))
+        return self._boxes
 
-        The robot's box in its own frame depends on the joints only, so it is computed once per
-        joint configuration (every tick of a drive shares it); per tick, 8 corners are posed.
-        """
-        if self._local_box is None or self._local_box[0] is not local:
+    def _link_corners(self, local: np.ndarray) -> np.ndarray:
+        """The corners of every link's hull box in the base frame (L*8, 3), kept per joint configuration."""
+        if self._base_corners is None or self._base_corners[0] is not local:
             rows = local[self._link_rows]
             corners = np.einsum("lij,lkj->lki", rows[:, :3, :3], self._corners) + rows[:, None, :3, 3]
-            self._local_box = (local, _box_corners(corners.reshape(-1, 3)))
-        world = self._local_box[1] @ base[:3, :3].T + base[:3, 3]
-        lo, hi = world.min(axis=0), world.max(axis=0)
-        held = self.bodies.get(self._held) if self._held is not None else None
-        if held is not None and held.where is not None:
-            lo, hi = np.minimum(lo, held.lo), np.maximum(hi, held.hi)
-        if self._boxes is None:
-            in_world = [e for e in self.bodies.values() if e.where == "world"]
-            self._boxes = (np.array([e.lo for e in in_world]).reshape(-1, 3),
-                           np.array([e.hi for e in in_world]).reshape(-1, 3))
-        body_lo, body_hi = self._boxes
-        return bool(np.any(np.all(body_lo <= hi, axis=1) & np.all(body_hi >= lo, axis=1)))
+            self._base_corners = (local, corners.reshape(-1, 3))
+        return self._base_corners[1]
 
     def overlaps(self, base_xy_theta: tuple[float, float, float], lift_m: float, extension_m: float,
                  aperture_m: float) -> list[Overlap]:
         """Every (robot part, body) pair in contact for this robot state, sorted by part then body."""
+        entries, body_lo, body_hi = self._world_boxes()
+        if not entries:
+            return []
         _, local = self.model.base_poses(lift_m, extension_m, aperture_m)
         base = base_matrix(base_xy_theta)
-        if not self._near_anything(base, local):
+        corners = (self._link_corners(local) @ base[:3, :3].T + base[:3, 3]).reshape(len(self._links), 8, 3)
+        lo, hi = corners.min(axis=1), corners.max(axis=1)
+        held = self.bodies.get(self._held) if self._held is not None else None
+        if held is not None and held.where is not None:
+            lo, hi = np.vstack([lo, held.lo]), np.vstack([hi, held.hi])
+        meets = np.all(lo[:, None, :] <= body_hi[None], axis=2) & np.all(hi[:, None, :] >= body_lo[None], axis=2)
+        parts, bodies = np.nonzero(meets)
+        if not len(parts):
             return []
-        poses = (base @ local)[self._link_rows]
-        changed = (range(len(poses)) if self._last_poses is None
-                   else np.flatnonzero(np.any(poses != self._last_poses, axis=(1, 2))))
-        moved = []
-        for i in changed:
-            obj = self._links[self.model.links[i]]
-            obj.setTransform(fcl_transform(poses[i]))
-            moved.append(obj)
-        self._last_poses = poses
-        if moved:
-            self.robot.update(moved)
         found: dict[tuple[str, str], Overlap] = {}
-
-        def on_pair(o1: fcl.CollisionObject, o2: fcl.CollisionObject, _data: object) -> bool:
-            result = fcl.CollisionResult()
-            if not fcl.collide(o1, o2, self._request, result) or not result.contacts:
-                return False
-            contact = result.contacts[0]
-            first, second = self._owner[id(contact.o1)], self._owner[id(contact.o2)]
-            robot_part, body = (first, second) if not first[1] or first[0] == self._held else (second, first)
-            key = (robot_part[0], body[0])
-            depth = float(contact.penetration_depth)
-            if key not in found or depth > found[key].depth_m:
-                pos = tuple(float(v) for v in contact.pos)
-                found[key] = Overlap(robot_part[0], body[0], depth, pos, held=robot_part[1])
-            return False
-
-        self.robot.collide(self.world, None, on_pair)
+        posed: set[int] = set()
+        links = self.model.links
+        for i, j in zip(parts.tolist(), bodies.tolist(), strict=True):
+            if i < len(links):
+                if i not in posed:
+                    self._links[i].setTransform(fcl_transform(base @ local[self._link_rows[i]]))
+                    posed.add(i)
+                part, objects, is_held = links[i], (self._links[i],), False
+            else:
+                part, objects, is_held = held.solid.name, held.objects, True
+            body = entries[j]
+            for robot_obj in objects:
+                for body_obj in body.objects:
+                    result = fcl.CollisionResult()
+                    if not fcl.collide(robot_obj, body_obj, self._request, result) or not result.contacts:
+                        continue
+                    contact = result.contacts[0]
+                    key = (part, body.solid.name)
+                    depth = float(contact.penetration_depth)
+                    if key not in found or depth > found[key].depth_m:
+                        found[key] = Overlap(part, body.solid.name, depth, tuple(float(v) for v in contact.pos),
+                                             held=is_held)
         return [found[k] for k in sorted(found)]
