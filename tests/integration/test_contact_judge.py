@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import re
 import signal
@@ -20,6 +22,7 @@ import msgspec
 import pytest
 
 from services.bus.session import attachment_for
+from services.cli import main
 from services.kernel import messages as m
 from services.recorder.episode_writer import EpisodeWriter
 from services.recorder.logfile import LogReader
@@ -39,8 +42,18 @@ INFEASIBLE_SCENES = ("push_ladle_wedged",)
 
 
 def audit(log: Path, *extra: str) -> subprocess.CompletedProcess:
+    """`tamp audit LOG` as a process of its own (the exit code and output a user's script sees)."""
     return subprocess.run([sys.executable, "-m", "services.cli", "audit", str(log), *extra], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
+
+
+def audit_here(log: Path, *extra: str) -> subprocess.CompletedProcess:
+    """`tamp audit LOG` run by the CLI's main in this process: the same verdict and lines without a process
+    start (a third of an audit's CPU), for the tests that audit a log per shipped scene."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["audit", str(log), *extra])
+    return subprocess.CompletedProcess(["tamp", "audit", str(log), *extra], code, out.getvalue(), err.getvalue())
 
 
 def test_the_list_is_every_shipped_scene():
@@ -98,7 +111,7 @@ def test_shipped_scene_runs_without_a_collision_and_its_audit_finds_none(scene, 
     assert episode.lockstep_stalls() == []
     assert episode.of(m.SIM_COLLISION) == [], episode.out
     assert episode.of(m.EPISODE_STATUS)[-1].collisions == 0
-    audited = audit(episode.log)
+    audited = audit_here(episode.log)
     assert audited.returncode == 0, audited.stdout + audited.stderr
     assert "no overlap" in audited.stdout and "against tamp/sim/truth" in audited.stdout
 
@@ -143,7 +156,7 @@ def _moved_onto_the_robot(source: Path, out: Path, body: str, from_s: float, to_
 @shipped("soup_demo1")
 def test_the_audit_flags_a_log_edited_to_overlap_and_passes_the_original(shipped_episode, tmp_path):
     original = shipped_episode("soup_demo1").log
-    passed = audit(original)
+    passed = audit_here(original)
     assert passed.returncode == 0, passed.stdout + passed.stderr
     edited = _moved_onto_the_robot(original, tmp_path / "edited.mcap", "cabinet", 5.0, 5.5)
     flagged = audit(edited)
