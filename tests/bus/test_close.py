@@ -37,3 +37,16 @@ def test_a_bus_closed_while_another_thread_publishes_closes_cleanly() -> None:
             thread.join(10)
             assert not thread.is_alive() and errors == []
             assert bus.drops.snapshot() == {"closed/tamp/log/closer": 1}, "the first put after close is a drop"
+
+
+def test_each_put_of_a_burst_sent_after_close_is_a_drop_on_its_own_key() -> None:
+    """Bus.batch counts its burst as one put under way; once the bus is closing, none of it is sent, and the
+    drops name every key the burst held, not only the first."""
+    with router() as endpoint:
+        bus = Bus("closer", build_config(BusOptions(connect=[endpoint])))
+        bus.close()
+        with bus.batch():
+            bus.publish(m.LOG, m.LogRecord(level="info", text="b"), key=m.log_key("closer"))
+            bus.publish(m.DROPS, m.DropReport(dropped={}, total=0), key=m.drops_key("closer"))
+            bus.publish(m.LOG, m.LogRecord(level="info", text="c"), key=m.log_key("closer"))
+        assert bus.drops.snapshot() == {"closed/tamp/log/closer": 2, "closed/tamp/drops/closer": 1}
