@@ -9,6 +9,7 @@ are counted per channel.
 
 from __future__ import annotations
 
+import itertools
 import json
 import struct
 from collections.abc import Callable
@@ -36,6 +37,18 @@ DROP_REASONS = ("malformed", "unknown_key", "no_attachment", "backlog")
 
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 """A Message record up to its data: opcode, record length, channel id, sequence, log time, publish time."""
+
+
+class _PackedMessageIndex(MessageIndex):
+    """mcap's MessageIndex, its entries packed in one struct call (mcap writes two 8-byte fields per entry,
+    one call each: 60,000 calls per demo-1 log). The same bytes."""
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(len(self.records) * 16)
+        stream.write(struct.pack(f"<{2 * len(self.records)}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
 
 
 class ChunkedWriter(Writer):
@@ -73,7 +86,7 @@ class ChunkedWriter(Writer):
         chunk.message_end_time = max(chunk.message_end_time, log_time)
         index = chunk.message_indices.get(channel_id)
         if index is None:
-            index = chunk.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index = chunk.message_indices[channel_id] = _PackedMessageIndex(channel_id=channel_id, records=[])
         buffer = chunk.record_writer._buffer
         index.records.append((log_time, buffer.tell()))
         chunk.num_messages += 1
