@@ -26,20 +26,22 @@ import time
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from services.bus.config import (
     DEFAULT_ROUTER,
     BusOptions,
     build_config,
 )
-from services.bus.secure import SecureProfile, run_with_profile
 from services.bus.session import Bus
 from services.kernel import messages as m
 from services.kernel.errors import TampError
 from services.kernel.scene_loader import load_scene
 from services.planner.feasibility import DEFAULT_MODE, MODES
 from services.robot_bridge.events import check_event_objects, parse_event
-from services.robot_bridge.service import load_faults
+
+if TYPE_CHECKING:
+    from services.bus.secure import SecureProfile
 
 TERMINAL_STATES = ("succeeded", "failed", "infeasible")
 _PRINT_LOCK = threading.Lock()
@@ -244,11 +246,17 @@ def _progress(watch: EpisodeWatch, msg: m.EpisodeStatus) -> None:
 def run_episode(args: argparse.Namespace, profile: SecureProfile | None = None) -> int:
     """Start everything, follow the episode, stop everything; the exit code of `tamp up`."""
     if profile is None and (getattr(args, "secure", False) or getattr(args, "secure_dir", None)):
-        # --secure: TLS, a user per service and deny-by-default ACL (services/bus/secure.py).
+        # --secure: TLS, a user per service and deny-by-default ACL (services/bus/secure.py). Imported here,
+        # as the bridge's faults below: with the simulator and the certificates' cryptography they were half
+        # of every `tamp up`'s start
+        from services.bus.secure import run_with_profile
+
         return run_with_profile(args.secure_dir, args.listen, lambda prof: run_episode(args, prof))
     scene = load_scene(args.scene)  # a bad scene or --event is an InputError: `tamp` prints it, exit 2
     check_event_objects([parse_event(text) for text in args.event], {o.name for o in scene.objects})
     if getattr(args, "faults", None):
+        from services.robot_bridge.service import load_faults
+
         load_faults(args.faults)  # a bad file is an InputError, said before anything starts
     endpoint = profile.endpoint if profile else (args.listen or DEFAULT_ROUTER)
     if args.view and not args.view_save and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
