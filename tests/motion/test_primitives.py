@@ -15,7 +15,6 @@ from services.kernel.errors import StepError
 from services.kernel.scene_loader import load_scene, scene_from_dict
 from services.kernel.step import Step
 from services.motion.motion_planner import plan_motion
-from services.motion.plot import plot_plan
 from services.motion.world_model import clear_cache
 from tests.motion.checker import check_reply
 from tests.motion.worlds import after, box, initial_world, ladle, request, world
@@ -95,6 +94,8 @@ def test_demo1_steps_end_where_the_primitives_say(demo1):
 def test_plot_of_demo1(demo1, tmp_path):
     scene, _, replies = demo1
     out = tmp_path / "demo1.png"
+    from services.motion.plot import plot_plan  # matplotlib: half a second of every xdist worker's collection
+
     plot_plan(scene, replies, str(out))
     assert out.stat().st_size > 20_000 and out.read_bytes()[:4] == b"\x89PNG"
 
