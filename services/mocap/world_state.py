@@ -95,7 +95,11 @@ class WorldStateEstimator:
         self._started_ns: int | None = None
         self._frame_ns: int | None = None
         self._moving: bool | None = None
-        self._settle_at_ns: int | None = None
+        self._feedback: tuple[str, str] | None = None
+        """The (command, status) of the last feedback the bridge's state carried (None: none yet)."""
+        self._settle_at_ns: list[int] = []
+        """The stamps of the robot states that began or ended a command, each waiting for the first state
+        whose frames are as late (a second change before the first is met must not put the first off)."""
         self._robot_stamp_ns = 0
         self._robot_seen = False
         self._found_again: set[str] = set()
@@ -158,6 +162,7 @@ class WorldStateEstimator:
                                  held_loc=previous.robot.held_loc if held is not None else None)
         self._robot_stamp_ns = previous._robot_stamp_ns
         self._moving = previous._moving
+        self._feedback = previous._feedback
 
     def on_robot_state(self, state: m.RobotState) -> Update:
         """The bridge's robot state: arm, held object; the base too until mocap sees the robot."""
@@ -165,11 +170,17 @@ class WorldStateEstimator:
         self._robot_stamp_ns = state.header.stamp_ns
         self.robot.held = state.held
         self.robot.held_loc = state.held_loc
-        if self._moving is not None and state.moving != self._moving:
+        feedback = (state.last_feedback.command_id, state.last_feedback.status) if state.last_feedback else None
+        if self._moving is not None and (state.moving != self._moving or feedback != self._feedback):
             # The robot started or finished a command: publish the first state whose frames
             # are as late as this, so the planner sees where the step left the robot at once.
-            self._settle_at_ns = state.header.stamp_ns
+            # A command that moves nothing (pouring out, an arm already where it goes) never changes
+            # ``moving``; its feedback does. Without it the executive, which waits for a state made after
+            # the step's end (services.planner.executive.made_after), waited for the steady state, a second
+            # later: demo 1 paused a second of sim time after its cease_liquid.
+            self._settle_at_ns.append(state.header.stamp_ns)
         self._moving = state.moving
+        self._feedback = feedback
         if not self._robot_seen:
             self.robot.base = state.base
         if self._frame_ns is None:
@@ -352,10 +363,10 @@ class WorldStateEstimator:
 
         structure = self._structure(live)
         prev = self._published
-        settled = self._settle_at_ns is not None and self._frame_ns is not None \
-            and self._frame_ns >= self._settle_at_ns
+        frame_ns = self._frame_ns
+        settled = bool(self._settle_at_ns) and frame_ns is not None and frame_ns >= min(self._settle_at_ns)
         if settled:
-            self._settle_at_ns = None
+            self._settle_at_ns = [t for t in self._settle_at_ns if t > frame_ns]  # type: ignore[operator]
         structural = prev is None or bool(events) or settled or structure != self._published_structure
         since = None if self._last_publish_ns is None else now_ns - self._last_publish_ns
         changed = structural or (self._poses_changed(prev, live)  # type: ignore[arg-type]

@@ -75,3 +75,40 @@ def test_the_first_world_made_after_a_step_shows_where_it_left_the_ladle(phase: 
     assert ladle.pose.position[0] == rest_x, (
         f"the world shows the ladle {1000 * (rest_x - ladle.pose.position[0]):.4f} mm short of where it stopped "
         f"(its frames at {after[0].frame_stamp_ns / MS:.4f} ms, the step ended at {ended_ns / MS:.0f} ms)")
+
+
+def feedback_state(stamp_ns: int, feedback: tuple[str, str] | None) -> m.RobotState:
+    """The bridge's state with the robot at rest throughout (``moving`` never set) and its last feedback."""
+    last = m.RobotFeedback(command_id=feedback[0], status=feedback[1]) if feedback else None
+    msg = m.RobotState(base=m.BaseState(x=0.5, y=0.5, theta=0.0), arm=m.ArmState(lift_m=0.6, extension_m=0.2),
+                       last_feedback=last)
+    msg.header = m.Header(sender="bridge", seq=0, stamp_ns=stamp_ns)
+    return msg
+
+
+@pytest.mark.parametrize("robot_first", [True, False], ids=["robot-state-first", "truth-first"])
+def test_a_step_that_moves_nothing_is_followed_by_a_world_made_after_it_within_a_tick(robot_first: bool) -> None:
+    """A command that moves nothing (demo 1's cease_liquid pours with the arm still) never sets ``moving``. The
+    bridge reports it accepted at tick 10 and succeeded at tick 11, as its state's last feedback one tick later
+    each time. The executive waits for a world made after the success: it must come at the next tick, not a
+    second later with the steady state (as it did: demo 1 stood still a second after its pour)."""
+    scene = demo1()
+    bus = FakeBus("mocap")
+    pipeline = MocapPipeline(bus, scene, gripper=None)
+    sim = SimMocap(drops=pipeline.drops)
+    start_ns = 1000 * MS
+    x = scene.object("ladle").pose.position[0]
+    for tick in range(70):
+        stamp = start_ns + tick * TICK_NS
+        feedback = ("s0", "succeeded") if tick < 11 else ("s1", "accepted") if tick == 11 else ("s1", "succeeded")
+        state = feedback_state(stamp, feedback)
+        if robot_first:
+            pipeline.on_robot_state(state)
+        pipeline.on_sim_output(*sim.push(truth(scene, stamp, x)))
+        if not robot_first:
+            pipeline.on_robot_state(state)
+    succeeded_ns = start_ns + 11 * TICK_NS
+    after = [w for w in bus.of(m.WORLD_STATE) if made_after(succeeded_ns)(w)]
+    assert after, "no world state made after the step's end"
+    assert after[0].header.stamp_ns <= succeeded_ns + TICK_NS, (
+        f"the first world made after the step came {(after[0].header.stamp_ns - succeeded_ns) / MS:.0f} ms after it")
