@@ -1,13 +1,14 @@
 """Which links of the Stretch (and what it holds) overlap which bodies of the world, with FCL.
 
 Each robot part (a link's hull, the held object) is first boxed: the 8 corners of a link hull's own
-box, posed by the joints (once per joint configuration: every tick of a drive shares them) and by the
-base (one numpy product for all links per tick), give a world box that holds the link; the held
-object's box comes from its posed vertices. Only a part whose box meets a body's box is posed in FCL
-and tested against that body's solids, pair by pair, so a robot in free space costs the boxes and
-nothing in FCL, and a robot reaching over a counter costs the few links near it. FCL's own broad phase
-(a DynamicAABBTreeCollisionManager of each side, updated every tick) did the same with every link
-re-posed and re-boxed at every tick, and that was most of the simulator's contact check.
+box, posed by the joints, give a box in the base frame (once per joint configuration: every tick of a
+drive shares them), turned by the base into a world box that holds the link (one numpy product for all
+links per tick); the held object's box comes from its posed vertices. Only a part whose box meets a
+body's box is posed in FCL and tested against that body's solids, pair by pair, so a robot in free
+space costs the boxes and nothing in FCL, and a robot reaching over a counter costs the few links near
+it. FCL's own broad phase (a DynamicAABBTreeCollisionManager of each side, updated every tick) did the
+same with every link re-posed and re-boxed at every tick, and that was most of the simulator's contact
+check (benchmarks/bench_contact.py: a demo-1 check 186-190 -> 157-160 us, clutter30's 190-196 -> 183-186).
 Touching between two world bodies (a pot on its table) and between the robot and
 what it holds are not checked here: the first is no robot contact, the second is
 what holding means. Which of the reported overlaps are allowed is decided in
@@ -87,7 +88,7 @@ class RobotContacts:
         index = {name: i for i, name in enumerate(model.pose_names)}
         self._link_rows = np.array([index[link] for link in model.links])
         self._corners = np.stack([_box_corners(model.hulls[link].vertices) for link in model.links])
-        self._base_corners: tuple[np.ndarray, np.ndarray] | None = None
+        self._base_boxes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._boxes: tuple[list[_Entry], np.ndarray, np.ndarray] | None = None
         self.bodies: dict[str, _Entry] = {}
         for solid in sorted(solids, key=lambda s: s.name):
@@ -145,13 +146,15 @@ class RobotContacts:
                            np.array([e.hi for e in entries]).reshape(-1, 3))
         return self._boxes
 
-    def _link_corners(self, local: np.ndarray) -> np.ndarray:
-        """The corners of every link's hull box in the base frame (L*8, 3), kept per joint configuration."""
-        if self._base_corners is None or self._base_corners[0] is not local:
+    def _link_boxes(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Every link's box in the base frame, as centres and half sizes (L, 3) each: the box of the corners of
+        its hull's own box posed by the joints. Kept per joint configuration."""
+        if self._base_boxes is None or self._base_boxes[0] is not local:
             rows = local[self._link_rows]
             corners = np.einsum("lij,lkj->lki", rows[:, :3, :3], self._corners) + rows[:, None, :3, 3]
-            self._base_corners = (local, corners.reshape(-1, 3))
-        return self._base_corners[1]
+            lo, hi = corners.min(axis=1), corners.max(axis=1)
+            self._base_boxes = (local, (lo + hi) / 2, (hi - lo) / 2)
+        return self._base_boxes[1], self._base_boxes[2]
 
     def overlaps(self, base_xy_theta: tuple[float, float, float], lift_m: float, extension_m: float,
                  aperture_m: float) -> list[Overlap]:
@@ -161,12 +164,15 @@ class RobotContacts:
             return []
         _, local = self.model.base_poses(lift_m, extension_m, aperture_m)
         base = base_matrix(base_xy_theta)
-        corners = (self._link_corners(local) @ base[:3, :3].T + base[:3, 3]).reshape(len(self._links), 8, 3)
-        lo, hi = corners.min(axis=1), corners.max(axis=1)
+        centres, halves = self._link_boxes(local)
+        # a box turned by the base's yaw: its centre turns, its half sizes spread by |R| (a box that holds it)
+        centres = centres @ base[:3, :3].T + base[:3, 3]
+        halves = halves @ np.abs(base[:3, :3]).T
+        lo, hi = centres - halves, centres + halves
         held = self.bodies.get(self._held) if self._held is not None else None
         if held is not None and held.where is not None:
             lo, hi = np.vstack([lo, held.lo]), np.vstack([hi, held.hi])
-        meets = np.all(lo[:, None, :] <= body_hi[None], axis=2) & np.all(hi[:, None, :] >= body_lo[None], axis=2)
+        meets = np.all((lo[:, None, :] <= body_hi[None]) & (hi[:, None, :] >= body_lo[None]), axis=2)
         parts, bodies = np.nonzero(meets)
         if not len(parts):
             return []
