@@ -1,9 +1,9 @@
 """Which links of the Stretch (and what it holds) overlap which bodies of the world, with FCL.
 
-Each robot part (a link's hull, the held object) is first boxed: the 8 corners of a link hull's own
-box, posed by the joints, give a box in the base frame (once per joint configuration: every tick of a
-drive shares them), turned by the base into a world box that holds the link (one numpy product for all
-links per tick); the held object's box comes from its posed vertices. Only a part whose box meets a
+Each robot part (a link's hull, the held object) is first boxed: a link hull's own box, posed by the
+joints, gives a box in the base frame (once per joint configuration: every tick of a drive shares
+them), turned by the base into a world box that holds the link (one numpy product for all links per
+tick); the held object's box comes from its posed vertices. Only a part whose box meets a
 body's box is posed in FCL and tested against that body's solids, pair by pair, so a robot in free
 space costs the boxes and nothing in FCL, and a robot reaching over a counter costs the few links near
 it. FCL's own broad phase (a DynamicAABBTreeCollisionManager of each side, updated every tick) did the
@@ -49,7 +49,7 @@ class Overlap:
 
 @dataclass
 class _Entry:
-    """A body's FCL objects, the manager they are in (None: not registered, absent), its world box."""
+    """A body's FCL objects, where it is ("world", "robot": held, None: gone) and its world box."""
 
     solid: Solid
     objects: list[fcl.CollisionObject]
@@ -61,12 +61,6 @@ class _Entry:
     def update_box(self) -> None:
         vertices = self.solid.world_vertices()
         self.lo, self.hi = vertices.min(axis=0), vertices.max(axis=0)
-
-
-def _box_corners(vertices: np.ndarray) -> np.ndarray:
-    """The 8 corners of the axis-aligned box of vertices (in their frame)."""
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
 
 
 def _geometries(solid: Solid) -> tuple[list[fcl.CollisionGeometry], list[np.ndarray]]:
@@ -87,7 +81,10 @@ class RobotContacts:
         self._links = [fcl.CollisionObject(model.convex(link), fcl.Transform()) for link in model.links]
         index = {name: i for i, name in enumerate(model.pose_names)}
         self._link_rows = np.array([index[link] for link in model.links])
-        self._corners = np.stack([_box_corners(model.hulls[link].vertices) for link in model.links])
+        lo = np.stack([model.hulls[link].vertices.min(axis=0) for link in model.links])
+        hi = np.stack([model.hulls[link].vertices.max(axis=0) for link in model.links])
+        self._centres, self._halves = (lo + hi) / 2, (hi - lo) / 2
+        """Each link hull's own box (in the link frame): centre and half sizes, (L, 3) each."""
         self._base_boxes: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._boxes: tuple[list[_Entry], np.ndarray, np.ndarray] | None = None
         self.bodies: dict[str, _Entry] = {}
@@ -147,13 +144,13 @@ class RobotContacts:
         return self._boxes
 
     def _link_boxes(self, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Every link's box in the base frame, as centres and half sizes (L, 3) each: the box of the corners of
-        its hull's own box posed by the joints. Kept per joint configuration."""
+        """Every link's box in the base frame, as centres and half sizes (L, 3) each: its hull's own box posed
+        by the joints (centre turned, half sizes spread by |R|). Kept per joint configuration."""
         if self._base_boxes is None or self._base_boxes[0] is not local:
             rows = local[self._link_rows]
-            corners = np.einsum("lij,lkj->lki", rows[:, :3, :3], self._corners) + rows[:, None, :3, 3]
-            lo, hi = corners.min(axis=1), corners.max(axis=1)
-            self._base_boxes = (local, (lo + hi) / 2, (hi - lo) / 2)
+            centres = np.einsum("lij,lj->li", rows[:, :3, :3], self._centres) + rows[:, :3, 3]
+            halves = np.einsum("lij,lj->li", np.abs(rows[:, :3, :3]), self._halves)
+            self._base_boxes = (local, centres, halves)
         return self._base_boxes[1], self._base_boxes[2]
 
     def overlaps(self, base_xy_theta: tuple[float, float, float], lift_m: float, extension_m: float,
