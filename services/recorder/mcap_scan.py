@@ -133,26 +133,26 @@ def _chunk_records(f: _Fields) -> Iterator[Schema | Channel | Message]:
 def scan(path: str | Path) -> Iterator[Schema | Channel | Message | Metadata]:
     """The file's Schema, Channel, Message and Metadata records in file order (chunks opened), up to its
     Footer; McapDamage at the first record that cannot be read."""
-    mm = memoryview(Path(path).read_bytes())
-    n = len(mm)
-    if bytes(mm[:len(MAGIC)]) != MAGIC:
+    buf = memoryview(Path(path).read_bytes())  # the whole file; not mmap (see the module docstring)
+    n = len(buf)
+    if bytes(buf[:len(MAGIC)]) != MAGIC:
         raise McapDamage("no MCAP magic at the start")
     pos = len(MAGIC)
     while True:
         if pos + 9 > n:
             raise McapDamage(f"the file ends at byte {n}, inside or before a record")
-        op = mm[pos]
-        (length,) = struct.unpack_from("<Q", mm, pos + 1)
+        op = buf[pos]
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
         if length > RECORD_SIZE_LIMIT:
             raise McapDamage(f"a record of {length} bytes, more than the {RECORD_SIZE_LIMIT} allowed")
         start, end = pos + 9, pos + 9 + length
         if end > n:
             raise McapDamage(f"the file ends at byte {n}, inside a record of {length} bytes")
-        fields = _Fields(mm, start, end)
+        fields = _Fields(buf, start, end)
         if op == CHUNK:
             yield from _chunk_records(fields)
         elif op == MESSAGE:
-            yield _message(mm, start, end)
+            yield _message(buf, start, end)
         elif op == SCHEMA:
             yield _schema(fields)
         elif op == CHANNEL:
@@ -161,10 +161,10 @@ def scan(path: str | Path) -> Iterator[Schema | Channel | Message | Metadata]:
             yield Metadata(name=fields.string(), metadata=fields.string_map())
         elif op == DATA_END:
             crc = fields.u32()
-            if crc != 0 and zlib.crc32(mm[:pos]) != crc:
+            if crc != 0 and zlib.crc32(buf[:pos]) != crc:
                 raise McapDamage("the data section fails its CRC")
         elif op == FOOTER:
-            if bytes(mm[end:end + len(MAGIC)]) != MAGIC:
+            if bytes(buf[end:end + len(MAGIC)]) != MAGIC:
                 raise McapDamage("no MCAP magic after the footer")
             return
         pos = end
