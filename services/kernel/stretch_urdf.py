@@ -203,6 +203,7 @@ class StretchUrdf:
         self._order = self._topological(tuple(dict.fromkeys((*self.links, GRASP_LINK))))
         self.pose_names: tuple[str, ...] = ("base_link", *self._order)
         self._base_cache: tuple[tuple[float, float, float], np.ndarray] | None = None
+        self._cache_keys: dict[str, str] = {}
         self.hulls: dict[str, LinkHull] = {name: self._hull(name) for name in self.links}
         self._convex: dict[str, fcl.Convex] = {}
         self._aperture_rad, self._aperture_m = self._aperture_table()
@@ -300,18 +301,22 @@ class StretchUrdf:
 
     def _cache_file(self, link: str, kind: str) -> Path:
         """The disk cache's file for what is computed of a link's mesh (``kind``: "hull" or "display"), keyed
-        by the mesh bytes, its scale and origin, and the versions of what computes it."""
-        found = self._visual_file(link)
-        if found is None:
-            raise KeyError(f"{link} has no visual mesh in {self.path.name}")
-        path, scale, origin = found
-        digest = hashlib.sha256()
-        for part in (str(HULL_CACHE_FORMAT).encode(), _versions().encode(), path.read_bytes(),
-                     np.asarray(scale, dtype=float).tobytes(), np.asarray(origin, dtype=float).tobytes()):
-            digest.update(len(part).to_bytes(8, "little"))
-            digest.update(part)
+        by the mesh bytes, its scale and origin, and the versions of what computes it. The key is computed
+        once per link (reading and hashing the meshes is 9 MB; the hull and the drawn mesh share it)."""
+        key = self._cache_keys.get(link)
+        if key is None:
+            found = self._visual_file(link)
+            if found is None:
+                raise KeyError(f"{link} has no visual mesh in {self.path.name}")
+            path, scale, origin = found
+            digest = hashlib.sha256()
+            for part in (str(HULL_CACHE_FORMAT).encode(), _versions().encode(), path.read_bytes(),
+                         np.asarray(scale, dtype=float).tobytes(), np.asarray(origin, dtype=float).tobytes()):
+                digest.update(len(part).to_bytes(8, "little"))
+                digest.update(part)
+            key = self._cache_keys[link] = digest.hexdigest()[:24]
         name = link if kind == "hull" else f"{link}-{kind}"  # hull files keep the names they had
-        return hull_cache_dir() / f"{name}-{digest.hexdigest()[:24]}.npz"
+        return hull_cache_dir() / f"{name}-{key}.npz"
 
     def _hull(self, link: str) -> LinkHull:
         """The link's hull: from the disk cache if it holds this mesh's, else computed (and kept there)."""
